@@ -47,10 +47,12 @@ def main():
     st = pstats.Stats(prof)
     total = sum(v[3] for k, v in st.stats.items() if k[2] == "simulate")
     groups = {
-        "assembly (skfem bases + vectorised forms)": lambda f, fn: fn == "_assemble" and f.endswith("solver.py"),
-        "LU factorisation (SuperLU)": lambda f, fn: fn == "splu",
-        "triangular solves (rhs + contact columns)": lambda f, fn: "'solve' of 'SuperLU'" in fn,
+        "assembly (isoparametric geometry + vectorised forms)": lambda f, fn: fn == "_assemble" and f.endswith("solver.py"),
+        "LDLᵀ factorisation (QDLDL, fixed pattern)": lambda f, fn: fn == "factor" and f.endswith("fem.py"),
+        "solves (rhs with refinement)": lambda f, fn: fn == "solve" and f.endswith("fem.py"),
+        "solves (contact columns)": lambda f, fn: fn == "solve_columns",
         "gmsh remeshing": lambda f, fn: fn == "mesh_from_curve",
+        "ALE mesh motion": lambda f, fn: fn == "moved",
         "contact LCP (NNLS)": lambda f, fn: fn == "_solve_lcp",
     }
     out = [f"{count['n']} steps, {total:.2f} s in simulate, {1e3 * total / max(count['n'], 1):.1f} ms/step"]

@@ -7,7 +7,8 @@ through r > 0) closed by a straight segment of the symmetry axis.
 Elements are six-node isoparametric triangles whose interior edges are straight and whose
 free-surface edges are quadratic through a stored mid-edge node, which is what P2/P1
 Taylor-Hood needs to see surface tension without spurious corner forces (PHYSICS.md §5).
-Meshes are built by gmsh from the chain (after every step for a Newtonian cell).
+Meshes are built by gmsh from the chain; between remeshes the interior follows the free
+surface by harmonic extension (ALE, ``CellMesh.moved``).
 """
 
 from __future__ import annotations
@@ -155,6 +156,37 @@ class ChainCurve:
         return ChainCurve(X, pts[:, nv:].copy())
 
 
+def spline_mids(curve: "ChainCurve", tol: float | None = None) -> "ChainCurve":
+    """The chain with its mid-edge nodes re-sampled from the cubic spline through its
+    vertices (chord-length parameter; the chain is mirrored across the axis at both
+    poles so the spline meets the axis at a right angle, as a smooth axisymmetric
+    surface does). For a smooth surface this moves the mid nodes by O(h^4); what it
+    removes is the mid-node zigzag that P2 surface nodes can carry independently of
+    their vertices. With ``tol`` only mid nodes further than about ``tol`` chord
+    lengths from the spline are moved (weight 1/(1 + (dev / tol L)^2))."""
+    from scipy.interpolate import CubicSpline
+
+    X = curve.X
+    n = X.shape[1]
+    k = min(3, n - 1)
+    lo = X[:, 1 : k + 1][:, ::-1] * np.array([[-1.0], [1.0]])
+    hi = X[:, n - 1 - k : n - 1][:, ::-1] * np.array([[-1.0], [1.0]])
+    P = np.hstack([lo, X, hi])
+    d = np.hypot(*np.diff(P, axis=1))
+    u = np.concatenate([[0.0], np.cumsum(d)])
+    sp = CubicSpline(u, P, axis=1)
+    um = 0.5 * (u[k : k + n - 1] + u[k + 1 : k + n])
+    Ms = sp(um)
+    if tol is None:
+        return ChainCurve(X.copy(), Ms)
+    # keep mid nodes within ~tol chords of the spline as they are (a resolved surface
+    # deviates by O(h^4)); pull outliers (zigzag) onto it, smoothly in the deviation
+    L = np.hypot(*np.diff(X, axis=1))
+    dev = curve.M - Ms
+    f = 1.0 / (1.0 + (np.hypot(dev[0], dev[1]) / (tol * L)) ** 2)
+    return ChainCurve(X.copy(), Ms + f * dev)
+
+
 def distribute(s_total: float, density_s: np.ndarray, density: np.ndarray, n: int | None = None):
     """Arc-length positions of vertices equidistributing ∫ density ds (density = 1/h).
 
@@ -221,6 +253,47 @@ class CellMesh:
         m2 = MeshTri2(doflocs=np.hstack([self.p, mids]), t=self.t, sort_t=False)
         return m2, self._cache["facet_of_chain"]
 
+    def moved(self, new_curve: ChainCurve) -> "CellMesh":
+        """The same triangulation with the free surface moved to ``new_curve`` (same
+        number of edges) and the interior vertices following by harmonic extension of
+        the chain displacement (ALE); axis vertices slide along the axis. Topology
+        caches (facets, the Taylor–Hood space) carry over.
+
+        The extension is the P1 Laplace problem on this mesh, factorised once per
+        topology."""
+        from scipy.sparse.linalg import splu
+
+        if new_curve.n_edges != len(self.chain) - 1:
+            raise ValueError("moved() needs a chain with the same number of edges")
+        c = self._cache
+        if "ale" not in c:
+            K = _p1_laplacian(self.p, self.t)
+            nv = self.p.shape[1]
+            fixed_z = np.zeros(nv, dtype=bool)
+            fixed_z[self.chain] = True
+            fixed_r = fixed_z.copy()
+            fixed_r[self.axis_vertices] = True
+            ale = []
+            for fixed in (fixed_r, fixed_z):
+                free = np.flatnonzero(~fixed)
+                fix = np.flatnonzero(fixed)
+                Kff = K[free][:, free].tocsc()
+                ale.append((free, fix, splu(Kff) if len(free) else None, K[free][:, fix].tocsr()))
+            c["ale"] = ale
+        d = np.zeros_like(self.p)
+        d[:, self.chain] = new_curve.X - self.p[:, self.chain]
+        for comp, (free, fix, lu, Kfc) in enumerate(c["ale"]):
+            if lu is not None:
+                d[comp, free] = lu.solve(-(Kfc @ d[comp, fix]))
+        p = self.p + d
+        p[:, self.chain] = new_curve.X
+        p[0, self.axis_vertices] = 0.0
+        out = CellMesh(p=p, t=self.t, chain=self.chain, mid=new_curve.M.copy())
+        for key in ("axis", "facets", "facet_of_chain", "space", "ale"):
+            if key in c:
+                out._cache[key] = c[key]
+        return out
+
     def triangle_quality(self) -> np.ndarray:
         """Radius-ratio quality of the straight-sided triangles (1 = equilateral, <=0 inverted)."""
         a = self.p[:, self.t[0]]
@@ -234,6 +307,23 @@ class CellMesh:
 
     def volume(self) -> float:
         return self.curve.volume()
+
+
+def _p1_laplacian(p: np.ndarray, t: np.ndarray):
+    """Stiffness matrix of the plain (planar) P1 Laplacian on a triangulation."""
+    from scipy import sparse
+
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    e = [c - b, a - c, b - a]  # edge opposite each vertex
+    area2 = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    rows, cols, vals = [], [], []
+    for i in range(3):
+        for j in range(3):
+            rows.append(t[i])
+            cols.append(t[j])
+            vals.append((e[i][0] * e[j][0] + e[i][1] * e[j][1]) / (2.0 * np.abs(area2)))
+    nv = p.shape[1]
+    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nv, nv))
 
 
 # --------------------------------------------------------------------------- gmsh
@@ -253,17 +343,44 @@ def _gmsh():
     return gmsh
 
 
-def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray) -> CellMesh:
+def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 0.0,
+                    h_interior: float | None = None) -> CellMesh:
     """Triangulate the region bounded by a free-surface chain and the axis with gmsh.
 
-    The chain edges are kept as they are (one element edge each); the axis segment and
-    the interior are meshed with sizes grown from the chain's local sizes ``h_vertices``.
+    The chain edges are kept as they are (one element edge each). Inside, the element
+    size at x is min(h_interior, min_i(h_i + grading |x - X_i|)) over the chain
+    vertices X_i with sizes ``h_vertices``: the mesh coarsens away from the free surface
+    (where the flow is smooth) at the given rate. ``grading = 0`` keeps the chain's sizes.
     """
     X = curve.X
     n = X.shape[1]
     check_simple(curve)
     gmsh = _gmsh()
     gmsh.model.add("cell")
+    hv = np.asarray(h_vertices, dtype=float)
+    h_cap = float(h_interior) if h_interior is not None else float(hv.max())
+    if grading > 0.0:
+        # the size field tabulated on a grid (vectorised) and looked up bilinearly in
+        # plain Python: gmsh calls the callback thousands of times per mesh
+        hmin = float(hv.min())
+        g = 0.5 * hmin
+        x0, y0 = -g, float(X[1].min()) - g
+        nx = int((X[0].max() + 2 * g - x0) / g) + 2
+        ny = int((X[1].max() + g - y0) / g) + 2
+        gx = x0 + g * np.arange(nx)
+        gy = y0 + g * np.arange(ny)
+        d = np.hypot(gx[:, None, None] - X[0][None, None, :], gy[None, :, None] - X[1][None, None, :])
+        table = np.minimum(h_cap, np.min(hv[None, None, :] + grading * d, axis=2)).tolist()
+
+        def size(dim, tag, x, y, z, lc):
+            fx = min(max((x - x0) / g, 0.0), nx - 1.000001)
+            fy = min(max((y - y0) / g, 0.0), ny - 1.000001)
+            i, j = int(fx), int(fy)
+            a, b = fx - i, fy - j
+            r0, r1 = table[i], table[i + 1]
+            return (1 - a) * ((1 - b) * r0[j] + b * r0[j + 1]) + a * ((1 - b) * r1[j] + b * r1[j + 1])
+
+        gmsh.model.mesh.setSizeCallback(size)
     try:
         geo = gmsh.model.geo
         pts = [geo.addPoint(float(X[0, i]), float(X[1, i]), 0.0, float(h_vertices[i])) for i in range(n)]
@@ -275,8 +392,8 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray) -> CellMesh:
         for L in lines:
             gmsh.model.mesh.setTransfiniteCurve(L, 2)
         gmsh.option.setNumber("Mesh.Algorithm", 6)
-        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
-        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 1)
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0 if grading > 0.0 else 1)
+        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0 if grading > 0.0 else 1)
         gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
         gmsh.model.mesh.generate(2)
         tags, coords, _ = gmsh.model.mesh.getNodes()
@@ -296,6 +413,8 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray) -> CellMesh:
     except Exception as exc:  # gmsh raises plain Exceptions
         raise MeshError(f"gmsh failed to mesh the cell: {exc}") from None
     finally:
+        if grading > 0.0:
+            gmsh.model.mesh.removeSizeCallback()
         gmsh.model.remove()
     tags = np.asarray(tags, dtype=np.int64)
     coords = np.asarray(coords).reshape(-1, 3)[:, :2].T

@@ -34,12 +34,11 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy import linalg, sparse
 from scipy.optimize import nnls
-from scipy.sparse.linalg import splu
+from skfem import BilinearForm
 
-from skfem import Basis, BilinearForm, ElementTriP1, ElementTriP2, ElementVector
-
+from .fem import LinearSolveError, TaylorHood
 from .geometry import RigidBody
-from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds
+from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds, spline_mids
 
 
 class SolverError(RuntimeError):
@@ -58,6 +57,11 @@ class Resolution:
     cfl: float = 0.10  # max node displacement per step / local edge length
     intorder: int = 4
     drag: float = 1.0e-6  # external drag, units of mu / R_cell
+    grading: float = 0.3  # interior element size grows by this per unit distance from the surface
+    interior_factor: float = 2.5  # ... up to this times h
+    min_quality: float = 0.3  # remesh when a moved triangle's radius ratio drops below this
+    spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
+    spline_tol: float = 0.02  # ... when they are more than about this many chords off it
 
     @classmethod
     def named(cls, name: str) -> "Resolution":
@@ -80,6 +84,11 @@ class Resolution:
             cfl=self.cfl * dt_factor,
             intorder=self.intorder,
             drag=self.drag,
+            grading=self.grading,
+            interior_factor=self.interior_factor,
+            min_quality=self.min_quality,
+            spline_mids=self.spline_mids,
+            spline_tol=self.spline_tol,
         )
 
     def as_dict(self) -> dict:
@@ -106,6 +115,9 @@ class CellState:
     t: float = 0.0
     volume0: float = float("nan")
     contact: np.ndarray | None = None  # bool over chain nodes of the last step
+    # the volume the surface should enclose (start volume plus the integrated discrete
+    # flux); representation changes that alter the volume are corrected against it
+    volume_ref: float = float("nan")
 
 
 @dataclass
@@ -199,6 +211,8 @@ class CellSolver:
         self.n_factorisations = 0
         self.n_redistributions = 0
         self.n_fold_repairs = 0
+        self.n_remeshes = 0
+        self.n_kink_limits = 0
         self.volume_corrections: list[float] = []
 
     # ------------------------------------------------------------------ meshing
@@ -233,7 +247,11 @@ class CellSolver:
         s_new, _ = distribute(s[-1], s, 1.0 / h_v)
         new_curve = self._project_out_of_bodies(curve.resampled(s_new), t)
         h_new = np.interp(s_new, s, h_v)
-        return mesh_from_curve(new_curve, h_new)
+        return self._mesh(new_curve, h_new)
+
+    def _mesh(self, curve: ChainCurve, h_vertices: np.ndarray) -> CellMesh:
+        res = self.res
+        return mesh_from_curve(curve, h_vertices, grading=res.grading, h_interior=res.interior_factor * res.h)
 
     def initial_state(self, curve: ChainCurve) -> CellState:
         # two passes: spacing from the given curve, then from the redistributed one
@@ -242,51 +260,26 @@ class CellSolver:
         return CellState(mesh=mesh, t=0.0, volume0=mesh.volume())
 
     # ------------------------------------------------------------------ one step
+    def space(self, mesh: CellMesh) -> TaylorHood:
+        """The Taylor–Hood space of a mesh's topology (built once, kept while it moves)."""
+        th = mesh._cache.get("space")
+        if th is None:
+            th = TaylorHood(mesh.p, mesh.t, mesh.chain)
+            mesh._cache["space"] = th
+        return th
+
     def _assemble(self, mesh: CellMesh, dt: float, t: float, contact_prev):
         """Assemble the step's saddle-point matrix on the free dofs (u_r = 0 on the axis
         eliminated) and its right-hand side."""
-        m2, facet_of_chain = mesh.skfem_mesh()
-        ub = Basis(m2, ElementVector(ElementTriP2()), intorder=self.res.intorder)
-        pb = ub.with_element(ElementTriP1())
+        th = self.space(mesh)
+        geo = mesh._cache.pop("geo", None) or th.geometry(mesh.p, mesh.mid)
         mu = self.material.effective_viscosity(dt)
-        nu, npr = ub.N, pb.N
-        # ---- volume terms, vectorised over all local dof pairs (same forms as _viscous,
-        # _divergence; tested against them)
-        r_q = np.asarray(ub.global_coordinates())[0]  # (ne, nq)
-        W = r_q * ub.dx
-        phi = [bf[0] for bf in ub.basis]
-        G00 = np.stack([f.grad[0][0] for f in phi])
-        G11 = np.stack([f.grad[1][1] for f in phi])
-        Drz = np.stack([0.5 * (f.grad[0][1] + f.grad[1][0]) for f in phi])
-        V0r = np.stack([np.asarray(f)[0] for f in phi]) / r_q
-        Aloc = 2.0 * mu * (
-            np.einsum("ieq,jeq->ije", G00 * W, G00)
-            + np.einsum("ieq,jeq->ije", G11 * W, G11)
-            + np.einsum("ieq,jeq->ije", V0r * W, V0r)
-            + 2.0 * np.einsum("ieq,jeq->ije", Drz * W, Drz)
-        )
-        div = G00 + G11 + V0r
-        Q = np.stack([np.asarray(bf[0]) for bf in pb.basis])  # (3, ne, nq)
-        Bloc = -np.einsum("keq,ieq->kie", Q * W, div)  # (3, 12, ne)
-        ed_u = ub.element_dofs
-        ed_p = pb.element_dofs + nu
-        BT = Bloc.transpose(1, 0, 2)  # (12, 3, ne)
-        rows = [np.broadcast_to(ed_u[:, None, :], Aloc.shape).ravel(),
-                np.broadcast_to(ed_p[:, None, :], Bloc.shape).ravel(),
-                np.broadcast_to(ed_u[:, None, :], BT.shape).ravel()]
-        cols = [np.broadcast_to(ed_u[None, :, :], Aloc.shape).ravel(),
-                np.broadcast_to(ed_u[None, :, :], Bloc.shape).ravel(),
-                np.broadcast_to(ed_p[None, :, :], BT.shape).ravel()]
-        vals = [Aloc.ravel(), Bloc.ravel(), BT.ravel()]
-
+        A_el = th.volume_matrices(geo, mu)
+        W = geo["W"]
+        nu, npr = th.nu, th.nv
         curve = mesh.curve
-        n = curve.n_edges
-        vdofs = ub.nodal_dofs[:, mesh.chain]  # (2, n+1)
-        fdofs = ub.facet_dofs[:, facet_of_chain]  # (2, n)
-        E = np.stack([vdofs[:, :-1], fdofs, vdofs[:, 1:]], axis=2)  # (2, n, 3)
-        node_dofs = np.empty((2, 2 * n + 1), dtype=np.int64)
-        node_dofs[:, 0::2] = vdofs
-        node_dofs[:, 1::2] = fdofs
+        node_dofs = th.node_dofs
+        E = np.stack([2 * th.edge_nodes, 2 * th.edge_nodes + 1])  # (2, n, 3)
 
         q = curve.quadrature()
         r = q["x"][0]
@@ -311,37 +304,28 @@ class CellSolver:
         mss = np.einsum("nq,iq,jq->nij", w * r * J, N, N)  # u v r ds
         Krr = dt * gamma * (kss + khoop) + self.res.drag * mss
         Kzz = dt * gamma * kss + self.res.drag * mss
-        for c, Kc in ((0, Krr), (1, Kzz)):
-            rows.append(np.repeat(E[c], 3, axis=1).ravel())
-            cols.append(np.tile(E[c], (1, 3)).ravel())
-            vals.append(Kc.ravel())
-        # Dirichlet u_r = 0 on the axis (vertices and axis facets): drop those dofs
-        axis_v = mesh.axis_vertices
-        facets = mesh._cache["facets"]
-        on_axis = np.isin(facets[0], axis_v) & np.isin(facets[1], axis_v)
-        D = np.concatenate([ub.nodal_dofs[0, axis_v], ub.facet_dofs[0, np.flatnonzero(on_axis)]])
-        ntot = nu + npr
-        pos = np.arange(ntot)
-        keep = np.ones(ntot, dtype=bool)
-        keep[D] = False
-        pos[keep] = np.arange(keep.sum())
-        pos[~keep] = -1
-        R = pos[np.concatenate(rows)]
-        Cc = pos[np.concatenate(cols)]
-        V = np.concatenate(vals)
-        ok = (R >= 0) & (Cc >= 0)
-        nf = int(keep.sum())
-        Kff = sparse.csc_matrix((V[ok], (R[ok], Cc[ok])), shape=(nf, nf))
-        return dict(ub=ub, pb=pb, Kff=Kff, rhs=F[keep], pos=pos, keep=keep, nu=nu, ntot=ntot,
-                    node_dofs=node_dofs, curve=curve, W=W)
+        # vanishing pressure regularisation (quasi-definite LDLᵀ), relative to the
+        # viscous diagonal; removed again by iterative refinement in TaylorHood.solve
+        eps = th.eps_rel * float(np.mean(np.abs(A_el[np.arange(12), np.arange(12)])))
+        data = th.matrix(A_el, Krr, Kzz, eps)
+        return dict(space=th, data=data, eps=eps, rhs=F[th.keep], pos=th.pos, keep=th.keep, nu=nu,
+                    ntot=th.ntot, node_dofs=node_dofs, curve=curve, W=W, geo=geo)
+
+    def matrix(self, asm) -> sparse.csc_matrix:
+        """The unregularised free-dof step matrix of an assembly (for tests and checks)."""
+        th = asm["space"]
+        d = np.zeros(th.nf)
+        d[th.pos[th.nu:]] = asm["eps"]
+        return (th.csc(asm["data"]) + sparse.diags(d)).tocsc()
 
     def step(self, state: CellState, dt: float) -> StepResult:
         asm = self._assemble(state.mesh, dt, state.t, state.contact)
-        Kff, rhs, pos, nu, ntot = asm["Kff"], asm["rhs"], asm["pos"], asm["nu"], asm["ntot"]
+        th = asm["space"]
+        rhs, pos, nu, ntot = asm["rhs"], asm["pos"], asm["nu"], asm["ntot"]
         try:
-            lu = splu(Kff, permc_spec="COLAMD", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
-        except RuntimeError as exc:
-            raise SolverError(f"singular Stokes matrix: {exc}") from None
+            th.factor(asm["data"], asm["eps"])
+        except LinearSolveError as exc:
+            raise SolverError(str(exc)) from None
         self.n_factorisations += 1
         # ---- contact: candidate (body, node) pairs
         curve = asm["curve"]
@@ -366,7 +350,7 @@ class CellSolver:
             # a node found (slightly) inside is only kept from going deeper; the position
             # correction after the step puts it back on the surface
             cvals.append(-np.maximum(g[idx], 0.0) / dt + V @ nrm)
-        nf = Kff.shape[0]
+        nf = th.nf
         lam = np.zeros(0)
         if owners:
             owners = np.concatenate(owners)
@@ -378,22 +362,21 @@ class CellSolver:
                 j = pos[node_dofs[c, owners]]
                 ok = j >= 0
                 C[np.flatnonzero(ok), j[ok]] = normals[c, ok]
-            sol = lu.solve(np.column_stack([rhs, C.T]))
-            x0, Z = sol[:, 0], sol[:, 1:]
+            x0 = th.solve(rhs)
+            Z = th.solve_columns(C.T)
             Sm = C @ Z
             Sm = 0.5 * (Sm + Sm.T)
             lam = _solve_lcp(Sm, cvals - C @ x0)
             x = x0 + Z @ lam
         else:
-            x = lu.solve(rhs)
+            x = th.solve(rhs)
         xfull = np.zeros(ntot)
         xfull[asm["keep"]] = x
         u = xfull[:nu]
         p = xfull[nu:]
-        ub, pb = asm["ub"], asm["pb"]
         u_nodes = np.stack([u[node_dofs[0]], u[node_dofs[1]]])
         nv = state.mesh.p.shape[1]
-        u_vert = np.stack([u[ub.nodal_dofs[0, :nv]], u[ub.nodal_dofs[1, :nv]]])
+        u_vert = np.stack([u[0 : 2 * nv : 2], u[1 : 2 * nv : 2]])
         contact = np.zeros(pts.shape[1], dtype=bool)
         force = np.zeros(2)
         if len(lam):
@@ -402,7 +385,7 @@ class CellSolver:
             force = 2 * np.pi * (normals[:, active] @ lam[active])
         # volume-weighted mean pressure
         W = asm["W"]
-        p_q = np.einsum("keq,ke->eq", np.stack([np.asarray(bf[0]) for bf in pb.basis]), p[pb.element_dofs])
+        p_q = np.einsum("kq,ke->eq", asm["geo"]["P"], p[th.t])
         p_mean = float(np.sum(p_q * W) / np.sum(W))
         speed = np.hypot(u_nodes[0], u_nodes[1])
         L = curve.edge_lengths()
@@ -423,17 +406,18 @@ class CellSolver:
             contact_force=force,
             max_speed=float(speed.max()),
             courant=courant,
-            u_max_all=float(np.max(np.hypot(u[ub.nodal_dofs[0]], u[ub.nodal_dofs[1]]))),
+            u_max_all=float(np.max(np.hypot(u[0::2], u[1::2]))),
         )
 
     def advance(self, state: CellState, res: StepResult) -> CellState:
-        """Move the free surface by dt times its normal velocity and rebuild the mesh.
+        """Move the free surface by dt times its normal velocity and move the mesh with it.
 
         Only the normal velocity changes the shape; moving the surface nodes with it
         (instead of the full velocity) keeps them from sliding along curved walls, which
         would otherwise limit the step by the tangential speed. A Newtonian cell carries
-        no history, so the interior is simply re-meshed from the new surface; the
-        chain is redistributed when its spacing drifts.
+        no history, so the interior only has to follow the surface: it is moved by
+        harmonic extension (ALE) and re-meshed by gmsh when the chain is redistributed
+        (its spacing drifted) or a triangle degrades.
         """
         curve = state.mesh.curve
         dt = res.dt
@@ -454,14 +438,21 @@ class CellSolver:
         M = curve.M + disp[:, 1::2]
         X[0, 0] = X[0, -1] = 0.0
         new_curve = ChainCurve(X, M)
-        # Target volume: that of the material (Lagrangian) motion X + dt u. The nodal
-        # normal projection, the redistribution of the chain and the contact projection
-        # are re-representations of the surface, not physics; a final uniform normal
-        # offset of the free nodes makes them together volume-neutral, so the volume
-        # drift that remains is the flow discretisation's own.
-        lag = ChainCurve(curve.X + dt * res.u_nodes[:, 0::2], curve.M + dt * res.u_nodes[:, 1::2])
-        lag.X[0, 0] = lag.X[0, -1] = 0.0
-        V_target = lag.volume()
+        # Target volume: the present volume plus dt times the discrete volume flux
+        # ∮ u·n dA of the computed velocity, i.e. the exact rate of the semi-discrete
+        # (continuous-time) system, which is zero up to quadrature error because the
+        # constant is a P1 pressure test function. The explicit position update, the
+        # normal projection, the redistribution of the chain, the spline mid nodes and
+        # the contact projection all change the volume at O(dt²) or O(h⁴) per step;
+        # a final uniform normal offset of the free nodes removes that, so the drift
+        # that remains is the flow discretisation's own. ``volume_corrections`` keeps
+        # what was removed.
+        q = curve.quadrature()
+        N = q["N"]
+        un_q = np.einsum("dnj,jq->dnq", np.stack([res.u_nodes[:, 0:-1:2], res.u_nodes[:, 1::2], res.u_nodes[:, 2::2]], axis=2), N)
+        flux = 2 * np.pi * np.sum(np.sum(un_q * q["n"], axis=0) * q["x"][0] * q["J"] * q["w"][None, :])
+        V_ref = state.volume_ref if math.isfinite(state.volume_ref) else curve.volume()
+        V_target = V_ref + dt * flux
         t1 = state.t + dt
         if self.spacing_off(new_curve, res.contact_nodes):
             s_old = new_curve.arc_length()
@@ -472,7 +463,10 @@ class CellSolver:
             self.n_redistributions += 1
         else:
             h_v = self.target_spacing(new_curve, res.contact_nodes)
+        if self.res.spline_mids:
+            new_curve = spline_mids(new_curve, tol=self.res.spline_tol)
         new_curve = self._project_out_of_bodies(new_curve, t1)
+        new_curve = self._limit_kinks(new_curve)
         try:
             check_simple(new_curve)
         except MeshError:
@@ -480,8 +474,72 @@ class CellSolver:
             self.n_fold_repairs += 1
         new_curve, dv = self._restore_volume(new_curve, V_target, t1)
         self.volume_corrections.append(dv)
-        mesh = mesh_from_curve(new_curve, h_v)
-        return CellState(mesh=mesh, t=state.t + dt, volume0=state.volume0, contact=self._map_contact(state, mesh, res))
+        mesh = None
+        if new_curve.n_edges == curve.n_edges:
+            # keep the triangulation and move it (ALE) while its elements stay good
+            moved = state.mesh.moved(new_curve)
+            if moved.triangle_quality().min() >= self.res.min_quality:
+                try:
+                    moved._cache["geo"] = self.space(moved).geometry(moved.p, moved.mid)
+                    mesh = moved
+                except MeshError:
+                    pass
+        if mesh is None:
+            mesh = self._mesh(new_curve, h_v)
+            self.n_remeshes += 1
+            mesh = self._relax_curved_elements(mesh)
+            # still distorted: refuse the step (the driver retries it smaller)
+            mesh._cache["geo"] = self.space(mesh).geometry(mesh.p, mesh.mid)
+        return CellState(mesh=mesh, t=state.t + dt, volume0=state.volume0, contact=self._map_contact(state, mesh, res),
+                         volume_ref=V_target)
+
+    max_sagitta = 0.15  # mid-node offset from the chord, as a fraction of the chord
+
+    def _limit_kinks(self, curve: ChainCurve) -> ChainCurve:
+        """Pull mid-edge nodes that sit further than ``max_sagitta`` chords off their
+        chord back to that bound. A resolved surface bends a few degrees per edge
+        (sagitta ≲ 0.03 chord); an offset of 0.15 is a kink — it forms where a node leaves
+        or joins a wall — that would invert the curved element."""
+        X0, X1 = curve.X[:, :-1], curve.X[:, 1:]
+        chord = X1 - X0
+        L = np.hypot(chord[0], chord[1])
+        nrm = np.stack([chord[1], -chord[0]]) / L
+        off = curve.M - 0.5 * (X0 + X1)
+        s = np.sum(off * nrm, axis=0)
+        lim = self.max_sagitta * L
+        bad = np.abs(s) > lim
+        if not bad.any():
+            return curve
+        self.n_kink_limits += int(bad.sum())
+        M = curve.M.copy()
+        M[:, bad] -= (s[bad] - np.sign(s[bad]) * lim[bad]) * nrm[:, bad]
+        return ChainCurve(curve.X.copy(), M)
+
+    def _relax_curved_elements(self, mesh: CellMesh, target: float = 0.35) -> CellMesh:
+        """Halve the bend of free-surface edges whose curved element is distorted
+        (Jacobian ratio below ``target``), up to three times. This happens only at kinks
+        of a node spacing or less where the surface meets a wall; the volume this moves
+        (of order sagitta x chord) is put back by the next step's volume restoration."""
+        th = self.space(mesh)
+        for _ in range(3):
+            ratio = th.jacobian_ratio(mesh.p, mesh.mid)
+            bad_el = np.flatnonzero(ratio < target)
+            if len(bad_el) == 0:
+                break
+            # chain edges of those elements
+            fac = th.t2f[:, bad_el].ravel()
+            k = np.flatnonzero(np.isin(th.facet_of_chain, fac))
+            if len(k) == 0:
+                break
+            ch = mesh.chain
+            chord_mid = 0.5 * (mesh.p[:, ch[k]] + mesh.p[:, ch[k + 1]])
+            mid = mesh.mid.copy()
+            mid[:, k] = chord_mid + 0.5 * (mid[:, k] - chord_mid)
+            self.n_kink_limits += len(k)
+            new = CellMesh(mesh.p, mesh.t, mesh.chain, mid)
+            new._cache.update(mesh._cache)
+            mesh = new
+        return mesh
 
     def _restore_volume(self, curve: ChainCurve, V_target: float, t: float):
         """Offset the nodes that are clear of every body along their normals so that the
@@ -660,7 +718,9 @@ def simulate(
             except MeshError as exc:  # the step tangled the surface: retry smaller
                 mesh_error = str(exc)
                 dt *= 0.25
-        if new_state is None:
+        if new_state is None or dt < 1e-9 * dt0:
+            if new_state is not None:
+                mesh_error = f"time step collapsed to {dt:.3g} (from {dt0:.3g})"
             why = mesh_error if mesh_error.startswith("solver") else (f"mesh: {mesh_error}" if mesh_error else "time step collapsed (30 rejections)")
             return state, log, Decision(True, "failed", why), res
         old_state, state = state, new_state

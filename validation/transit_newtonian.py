@@ -32,7 +32,7 @@ OUT = ROOT / "docs" / "validation"
 STORE = OUT / "transit_newtonian.h5"
 GAMMA = 0.28
 GRID = [(R, a) for R in (0.5, 0.625, 0.6875, 0.75) for a in (2.19, 10.0, 44.2)]
-REFINE_CASES = [(0.75, 2.19), (0.6875, 2.19), (0.625, 2.19)]
+REFINE_CASES = [(0.5, 2.19), (0.6875, 10.0), (0.75, 2.19)]
 
 
 def variants():

@@ -136,7 +136,7 @@ def _touch(state, body: Constriction):
             hi = mid
     mesh.p[1] += lo
     mesh.mid[1] += lo
-    mesh._cache.clear()
+    mesh._cache.pop("geo", None)
 
 
 def run_transit(
@@ -223,7 +223,7 @@ def run_transit(
     if decision.status == "passed":
         # the rule fired between the last two steps: interpolate the crossing of z = 0
         zc = h["contact_z_min"]
-        if len(zc) >= 3 and np.isfinite(zc[-1]) and np.isfinite(zc[-2]) and zc[-1] > zc[-2] and zc[-2] < 0:
+        if len(zc) >= 3 and np.isfinite(zc[-1]) and np.isfinite(zc[-2]) and zc[-1] >= 0.0 > zc[-2]:
             f = -zc[-2] / (zc[-1] - zc[-2])
             T_s = h["t"][-2] + f * (h["t"][-1] - h["t"][-2])
     vol_drift = float(np.max(np.abs(h["volume"] / V0 - 1.0)))
