@@ -278,17 +278,23 @@ class TaylorHood:
         x = self._ldl.solve(b)
         if not refine:
             return x
-        K0 = self._unregularised()
-        for _ in range(2):
-            r = b - K0 @ x
-            x = x + self._ldl.solve(r)
-        r = b - K0 @ x
+        Kreg = self.csc(self._eps_data)
+        pd = self.pos[self.nu:]
+
+        def residual(x):  # b - K x for the unregularised K = Kreg + eps on the pressure
+            r = b - Kreg @ x
+            r[pd] -= self._eps * x[pd]
+            return r
+
+        x = x + self._ldl.solve(residual(x))
+        r = residual(x)
         # the attainable residual is set by round-off on the nearly free rigid
         # translation (vanishing drag): ~1e-8 of |b|; far above it the factorisation broke
         scale = np.linalg.norm(b) + 1e-300
         if not np.all(np.isfinite(x)) or np.linalg.norm(r) > 1e-6 * scale:
             # a badly conditioned pivot sequence: fall back to pivoting LU
             self.n_fallbacks += 1
+            K0 = self._unregularised()
             if self._lu is None:
                 try:
                     self._lu = splu(K0, permc_spec="COLAMD", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
@@ -301,4 +307,8 @@ class TaylorHood:
         """K⁻¹ B for the columns of a dense (nf, m) block (contact Schur complement)."""
         if self._lu is not None:
             return self._lu.solve(B)
-        return np.column_stack([self._ldl.solve(np.ascontiguousarray(B[:, j])) for j in range(B.shape[1])])
+        Bt = np.ascontiguousarray(B.T)
+        out = np.empty_like(Bt)
+        for j in range(Bt.shape[0]):
+            out[j] = self._ldl.solve(Bt[j])
+        return out.T

@@ -31,6 +31,9 @@ def p2_shape(xi):
     return N, dN
 
 
+_GL_SHAPE = p2_shape(GL_X)  # (3, q) values and derivatives at the Gauss points
+
+
 class MeshError(RuntimeError):
     """The mesh became unusable (inverted element, failed remesh)."""
 
@@ -45,6 +48,8 @@ class ChainCurve:
 
     X: np.ndarray
     M: np.ndarray
+    # quadrature data, computed on first use: a chain is not modified in place
+    _quad: dict | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n_edges(self) -> int:
@@ -72,7 +77,9 @@ class ChainCurve:
 
     def quadrature(self):
         """Per-edge quadrature data at the Gauss points: dict of arrays (n, q)."""
-        N, dN = p2_shape(GL_X)  # (3, q)
+        if self._quad is not None:
+            return self._quad
+        N, dN = _GL_SHAPE
         nodes = self.nodes()  # (2, n, 3)
         x = np.einsum("dnj,jq->dnq", nodes, N)
         dx = np.einsum("dnj,jq->dnq", nodes, dN)
@@ -81,7 +88,8 @@ class ChainCurve:
             raise MeshError("degenerate free-surface edge (zero length)")
         t = dx / J
         n = np.stack([t[1], -t[0]])  # outward normal for a chain oriented bottom -> top
-        return dict(x=x, J=J, t=t, n=n, N=N, dN=dN, w=GL_W)
+        self._quad = dict(x=x, J=J, t=t, n=n, N=N, dN=dN, w=GL_W)
+        return self._quad
 
     def edge_lengths(self) -> np.ndarray:
         q = self.quadrature()
@@ -221,7 +229,10 @@ class CellMesh:
 
     @property
     def curve(self) -> ChainCurve:
-        return ChainCurve(self.p[:, self.chain], self.mid)
+        c = self._cache.get("curve")
+        if c is None:
+            c = self._cache["curve"] = ChainCurve(self.p[:, self.chain], self.mid)
+        return c
 
     @property
     def axis_vertices(self) -> np.ndarray:

@@ -357,16 +357,20 @@ class CellSolver:
             normals = np.concatenate(normals, axis=1)
             cvals = np.concatenate(cvals)
             m = len(owners)
-            C = np.zeros((m, nf))
-            for c in range(2):
-                j = pos[node_dofs[c, owners]]
-                ok = j >= 0
-                C[np.flatnonzero(ok), j[ok]] = normals[c, ok]
+            # C (m x nf) has at most two entries a row (the node's two velocity dofs):
+            # keep it as index/weight pairs; an eliminated u_r on the axis weighs 0
+            jr, jz = pos[node_dofs[0, owners]], pos[node_dofs[1, owners]]
+            wr = np.where(jr >= 0, normals[0], 0.0)
+            jr = np.maximum(jr, 0)
+            wz = normals[1]
+            CT = np.zeros((nf, m))
+            CT[jr, np.arange(m)] += wr
+            CT[jz, np.arange(m)] += wz
             x0 = th.solve(rhs)
-            Z = th.solve_columns(C.T)
-            Sm = C @ Z
+            Z = th.solve_columns(CT)
+            Sm = wr[:, None] * Z[jr] + wz[:, None] * Z[jz]
             Sm = 0.5 * (Sm + Sm.T)
-            lam = _solve_lcp(Sm, cvals - C @ x0)
+            lam = _solve_lcp(Sm, cvals - (wr * x0[jr] + wz * x0[jz]))
             x = x0 + Z @ lam
         else:
             x = th.solve(rhs)
@@ -537,7 +541,7 @@ class CellSolver:
             mid[:, k] = chord_mid + 0.5 * (mid[:, k] - chord_mid)
             self.n_kink_limits += len(k)
             new = CellMesh(mesh.p, mesh.t, mesh.chain, mid)
-            new._cache.update(mesh._cache)
+            new._cache.update({k: v for k, v in mesh._cache.items() if k not in ("curve", "geo")})
             mesh = new
         return mesh
 
@@ -706,9 +710,11 @@ def simulate(
             if res.courant > 2.0 * cfl:
                 dt = dt * max(0.05, 0.8 * cfl / res.courant)
                 continue
-            if prev_speed > 0 and res.max_speed > 50.0 * prev_speed:
+            if prev_speed > 0 and res.max_speed > 50.0 * prev_speed and res.contact_nodes.any():
                 # a legitimate acceleration is spread over many accepted steps; a jump
-                # by 50x within one step is a failed contact solve: take a smaller step
+                # by 50x within one step while still in contact is a failed contact solve:
+                # take a smaller step (losing the last contact frees the cell: that is
+                # the end of a transit, for the experiment's stop rule to see)
                 mesh_error = f"solver: speed jumped {res.max_speed / prev_speed:.3g}x in one step"
                 dt *= 0.25
                 continue

@@ -85,6 +85,11 @@ def campaign(workers: int, only: str | None, redo=()):
     print(f"{len(jobs) - len(todo)} done, {len(todo)} to run", flush=True)
     # cheapest first: large R*, large a*
     todo.sort(key=lambda j: (j[3] != 1.0 or j[4] != 1.0, -j[1], -j[2]))
+    # one BLAS thread per worker: the workers already fill the cores
+    import os
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     ctx = get_context("spawn")
     with ctx.Pool(workers) as pool:
         for job, rec in pool.imap_unordered(_run, todo):

@@ -137,6 +137,7 @@ def _touch(state, body: Constriction):
     mesh.p[1] += lo
     mesh.mid[1] += lo
     mesh._cache.pop("geo", None)
+    mesh._cache.pop("curve", None)
 
 
 def run_transit(
@@ -148,6 +149,8 @@ def run_transit(
     expulsion_ratio: float = 300.0,
     keep_histories: bool = True,
     on_step=None,
+    cfl_boost: float = 3.0,
+    boost_onset: float = 4.0,
 ) -> TransitResult:
     """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups."""
     t_wall = time.perf_counter()
@@ -208,10 +211,14 @@ def run_transit(
 
     def cfl_factor(st, r, log):
         # Expulsion phase: once the surface moves much faster than the cell's mean speed
-        # so far, the few remaining steps carry a vanishing share of T; allow up to 4x
-        # larger steps there (halving cfl still halves every step).
+        # so far, the remaining steps carry a small share of T (the last 2.5% of T took
+        # 30% of the steps at R* = 0.75, a* = 10); allow up to cfl_boost x larger steps
+        # there (halving cfl still halves every step). Measured at default resolution:
+        # boost 3 from 4x the mean speed changes T* by -0.05% (R* = 0.75, a* = 10) and
+        # -0.13% (a* = 44.2) against boost 2 from 20x, for 13% fewer steps; boost 6 from
+        # 2x made the surface tangle at a* = 10.
         mean_speed = (log.z_front[-1] - log.z_front[0]) / max(st.t, 1e-300)
-        return float(np.clip(r.max_speed / (20.0 * max(mean_speed, 1e-300)), 1.0, 2.0))
+        return float(np.clip(r.max_speed / (boost_onset * max(mean_speed, 1e-300)), 1.0, cfl_boost))
 
     dt0 = res.cfl * res.h * res.contact_factor
     try:
