@@ -36,7 +36,8 @@ from scipy import linalg, sparse
 from scipy.optimize import nnls
 from skfem import BilinearForm
 
-from .fem import LinearSolveError, TaylorHood
+from .fem import LinearSolveError, TaylorHood, reference
+from .materials import push_forward, step_deformation
 from .geometry import RigidBody
 from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds, spline_mids
 
@@ -118,6 +119,10 @@ class CellState:
     # the volume the surface should enclose (start volume plus the integrated discrete
     # flux); representation changes that alter the volume are corrected against it
     volume_ref: float = float("nan")
+    # materials with history: extra stress (ne, nq, 4) and velocity gradient (ne, nq, 5)
+    # at the quadrature points of this mesh, from the last step
+    tau: np.ndarray | None = None
+    grad: np.ndarray | None = None
 
 
 @dataclass
@@ -132,6 +137,9 @@ class StepResult:
     max_speed: float
     courant: float
     u_max_all: float
+    tau: np.ndarray | None = None  # new extra stress at the quadrature points (history laws)
+    grad: np.ndarray | None = None  # velocity gradient at the quadrature points (history laws)
+    u_vertices_full: np.ndarray | None = None
 
 
 def node_normals(curve: ChainCurve) -> np.ndarray:
@@ -213,6 +221,7 @@ class CellSolver:
         self.n_fold_repairs = 0
         self.n_remeshes = 0
         self.n_kink_limits = 0
+        self.n_transfers = 0
         self.volume_corrections: list[float] = []
 
     # ------------------------------------------------------------------ meshing
@@ -268,9 +277,10 @@ class CellSolver:
             mesh._cache["space"] = th
         return th
 
-    def _assemble(self, mesh: CellMesh, dt: float, t: float, contact_prev):
+    def _assemble(self, mesh: CellMesh, dt: float, t: float, contact_prev, prestress: np.ndarray | None = None):
         """Assemble the step's saddle-point matrix on the free dofs (u_r = 0 on the axis
-        eliminated) and its right-hand side."""
+        eliminated) and its right-hand side; ``prestress`` (ne, nq, 4) is a known extra
+        stress (history laws), moved to the right-hand side as −∫ σ₀ : ∇v r dA."""
         th = self.space(mesh)
         geo = mesh._cache.pop("geo", None) or th.geometry(mesh.p, mesh.mid)
         mu = self.material.effective_viscosity(dt)
@@ -298,6 +308,15 @@ class CellSolver:
             fz -= np.einsum("nq,jq->nj", w * pext * q["n"][1] * r * J, N)
         np.add.at(F, E[0], fr)
         np.add.at(F, E[1], fz)
+        if prestress is not None:
+            Gr, Gz, Wg = geo["Gr"], geo["Gz"], geo["W"]
+            Nr = geo["N"][:, None, :] / geo["r"][None]
+            s_rr, s_zz, s_rz, s_tt = (prestress[..., k] for k in range(4))
+            f_r = -np.einsum("ieq,eq->ie", Gr, s_rr * Wg) - np.einsum("ieq,eq->ie", Gz, s_rz * Wg) \
+                - np.einsum("ieq,eq->ie", Nr, s_tt * Wg)
+            f_z = -np.einsum("ieq,eq->ie", Gr, s_rz * Wg) - np.einsum("ieq,eq->ie", Gz, s_zz * Wg)
+            np.add.at(F, 2 * th.enodes, f_r)
+            np.add.at(F, 2 * th.enodes + 1, f_z)
         # Bänsch semi-implicit tension and external drag (surface matrices)
         kss = np.einsum("nq,iq,jq->nij", w * r / J, dN, dN)  # ∂s u ∂s v r ds
         khoop = np.einsum("nq,iq,jq->nij", w * J / r, N, N)  # u_r v_r / r^2 r ds
@@ -319,7 +338,14 @@ class CellSolver:
         return (th.csc(asm["data"]) + sparse.diags(d)).tocsc()
 
     def step(self, state: CellState, dt: float) -> StepResult:
-        asm = self._assemble(state.mesh, dt, state.t, state.contact)
+        history = getattr(self.material, "has_history", False)
+        tau_hat = None
+        if history and state.tau is not None:
+            # the old stress convected by the step: F predicted from the last velocity gradient
+            F_step = step_deformation(state.grad, dt) if state.grad is not None else None
+            tau_hat = push_forward(state.tau, F_step) if F_step is not None else state.tau
+        pre = self.material.prestress(tau_hat, dt) if tau_hat is not None else None
+        asm = self._assemble(state.mesh, dt, state.t, state.contact, prestress=pre)
         th = asm["space"]
         rhs, pos, nu, ntot = asm["rhs"], asm["pos"], asm["nu"], asm["ntot"]
         try:
@@ -400,7 +426,24 @@ class CellSolver:
         cour = un * dt / h_node
         courant = float(np.max(cour))
         self.last_courant_node = int(np.argmax(cour))
+        tau_new = grad = None
+        if history:
+            geo = asm["geo"]
+            ur, uz = u[2 * th.enodes], u[2 * th.enodes + 1]  # (6, ne)
+            grad = np.stack([
+                np.einsum("ieq,ie->eq", geo["Gr"], ur),
+                np.einsum("ieq,ie->eq", geo["Gz"], ur),
+                np.einsum("ieq,ie->eq", geo["Gr"], uz),
+                np.einsum("ieq,ie->eq", geo["Gz"], uz),
+                np.einsum("iq,ie->eq", geo["N"], ur) / geo["r"],
+            ], axis=-1)
+            if tau_hat is None:
+                tau_hat = np.zeros(grad.shape[:-1] + (4,))
+            tau_new = self.material.stress(grad, tau_hat, dt)
         return StepResult(
+            tau=tau_new,
+            grad=grad,
+            u_vertices_full=np.stack([u[0 : 2 * th.n_nodes : 2], u[1 : 2 * th.n_nodes : 2]]),
             dt=dt,
             u_nodes=u_nodes,
             u_vertices=u_vert,
@@ -425,8 +468,13 @@ class CellSolver:
         """
         curve = state.mesh.curve
         dt = res.dt
+        history = getattr(self.material, "has_history", False)
         nrm = node_normals(curve)
-        if res.contact_nodes.any() and self.bodies:
+        if history:
+            # a cell with memory carries its stress at material points: the surface and
+            # the mesh move with the material (Lagrangian), contact nodes slide on the wall
+            disp = dt * res.u_nodes
+        if not history and res.contact_nodes.any() and self.bodies:
             # nodes in contact move along the body's normal, which keeps them on it
             pts = _chain_node_points(curve)
             c = res.contact_nodes
@@ -436,8 +484,9 @@ class CellSolver:
                 sel = np.flatnonzero(c)[nb == k]
                 if len(sel):
                     nrm[:, sel] = -body.normal(pts[:, sel], state.t)
-        un = np.sum(res.u_nodes * nrm, axis=0)
-        disp = dt * un * nrm
+        if not history:
+            un = np.sum(res.u_nodes * nrm, axis=0)
+            disp = dt * un * nrm
         X = curve.X + disp[:, 0::2]
         M = curve.M + disp[:, 1::2]
         X[0, 0] = X[0, -1] = 0.0
@@ -458,7 +507,9 @@ class CellSolver:
         V_ref = state.volume_ref if math.isfinite(state.volume_ref) else curve.volume()
         V_target = V_ref + dt * flux
         t1 = state.t + dt
+        redistributed = False
         if self.spacing_off(new_curve, res.contact_nodes):
+            redistributed = True
             s_old = new_curve.arc_length()
             h_v = self.target_spacing(new_curve, res.contact_nodes)
             s_new, _ = distribute(s_old[-1], s_old, 1.0 / h_v)
@@ -479,9 +530,19 @@ class CellSolver:
         new_curve, dv = self._restore_volume(new_curve, V_target, t1)
         self.volume_corrections.append(dv)
         mesh = None
-        if new_curve.n_edges == curve.n_edges:
-            # keep the triangulation and move it (ALE) while its elements stay good
-            moved = state.mesh.moved(new_curve)
+        # (a cell with memory re-meshes, and transfers its stress, when its chain is
+        # redistributed: the new surface nodes are no longer material points)
+        if new_curve.n_edges == curve.n_edges and not (history and redistributed):
+            # keep the triangulation and move it (ALE; Lagrangian for a cell with memory)
+            # while its elements stay good
+            if history:
+                p = state.mesh.p + dt * res.u_vertices
+                p[:, state.mesh.chain] = new_curve.X
+                p[0, state.mesh.axis_vertices] = 0.0
+                moved = CellMesh(p, state.mesh.t, state.mesh.chain, new_curve.M.copy())
+                moved._cache.update({k: v for k, v in state.mesh._cache.items() if k in ("axis", "facets", "facet_of_chain", "space")})
+            else:
+                moved = state.mesh.moved(new_curve)
             if moved.triangle_quality().min() >= self.res.min_quality:
                 try:
                     moved._cache["geo"] = self.space(moved).geometry(moved.p, moved.mid)
@@ -494,8 +555,48 @@ class CellSolver:
             mesh = self._relax_curved_elements(mesh)
             # still distorted: refuse the step (the driver retries it smaller)
             mesh._cache["geo"] = self.space(mesh).geometry(mesh.p, mesh.mid)
+        tau = grad = None
+        if history:
+            if mesh.t is state.mesh.t:
+                tau, grad = res.tau, res.grad
+            else:
+                tau, grad = self._transfer(state.mesh, res, mesh)
         return CellState(mesh=mesh, t=state.t + dt, volume0=state.volume0, contact=self._map_contact(state, mesh, res),
-                         volume_ref=V_target)
+                         volume_ref=V_target, tau=tau, grad=grad)
+
+    def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh):
+        """Carry the quadrature-point stress and velocity gradient from the (moved) old
+        mesh to a new triangulation: lumped L2 projection onto continuous P1 fields of
+        the old mesh, evaluated at the new quadrature points (point location in the old
+        triangles; points just outside, near the curved surface, take the nearest
+        element's extrapolation). Smooths at the element scale; counted in
+        ``n_transfers``."""
+        self.n_transfers += 1
+        # the old mesh at the end of the step (its vertices moved with the material)
+        p_old = old.p + res.dt * res.u_vertices
+        th_old = self.space(old)
+        geo_old = th_old.geometry(old.p, old.mid)  # weights on the configuration solved on
+        vals = np.concatenate([res.tau, res.grad], axis=-1)  # (ne, nq, 9)
+        P = geo_old["P"]  # (3, nq)
+        W = geo_old["W"]
+        nv = old.p.shape[1]
+        num = np.zeros((nv, vals.shape[-1]))
+        den = np.zeros(nv)
+        for k in range(3):
+            w = P[k][None, :] * W  # (ne, nq)
+            np.add.at(num, old.t[k], np.einsum("eq,eqc->ec", w, vals))
+            np.add.at(den, old.t[k], w.sum(axis=1))
+        nodal = num / den[:, None]
+        geo_new = new._cache.get("geo") or self.space(new).geometry(new.p, new.mid)
+        Xq, Wq, N, dN, _ = reference()
+        xn = self.space(new).node_coordinates(new.p, new.mid)
+        xq = np.einsum("aie,iq->aeq", xn[:, self.space(new).enodes], N)  # (2, ne', nq)
+        pts = xq.reshape(2, -1)
+        lam, tri = _locate(p_old, old.t, pts)
+        out = np.einsum("kn,knc->nc", lam, nodal[old.t[:, tri]])
+        out = out.reshape(xq.shape[1], xq.shape[2], -1)
+        new._cache["geo"] = geo_new
+        return out[..., :4], out[..., 4:]
 
     max_sagitta = 0.15  # mid-node offset from the chord, as a fraction of the chord
 
@@ -598,6 +699,41 @@ class CellSolver:
         old_pts = _chain_node_points(state.mesh.curve) + res.dt * res.u_nodes
         d = (new_pts[0][:, None] - old_pts[0][None, :]) ** 2 + (new_pts[1][:, None] - old_pts[1][None, :]) ** 2
         return old[np.argmin(d, axis=1)]
+
+
+def _locate(p: np.ndarray, t: np.ndarray, pts: np.ndarray):
+    """Barycentric coordinates (3, m) and containing triangle (m,) of points in a
+    triangulation; a point outside every triangle gets the triangle with the nearest
+    centroid among a few candidates, with its coordinates clipped to it."""
+    from scipy.spatial import cKDTree
+
+    cen = p[:, t].mean(axis=1)  # (2, ne)
+    tree = cKDTree(cen.T)
+    k = min(8, t.shape[1])
+    _, cand = tree.query(pts.T, k=k)
+    cand = np.atleast_2d(cand)
+    if cand.shape[0] != pts.shape[1]:
+        cand = cand.T
+    a, b, c = p[:, t[0]], p[:, t[1]], p[:, t[2]]
+    best_tri = cand[:, 0].copy()
+    best_score = np.full(pts.shape[1], -np.inf)
+    best_lam = None
+    for j in range(k):
+        e = cand[:, j]
+        A, B, C = a[:, e], b[:, e], c[:, e]
+        det = (B[0] - A[0]) * (C[1] - A[1]) - (B[1] - A[1]) * (C[0] - A[0])
+        l1 = ((pts[0] - A[0]) * (C[1] - A[1]) - (pts[1] - A[1]) * (C[0] - A[0])) / det
+        l2 = ((B[0] - A[0]) * (pts[1] - A[1]) - (B[1] - A[1]) * (pts[0] - A[0])) / det
+        lam = np.stack([1.0 - l1 - l2, l1, l2])
+        score = lam.min(axis=0)  # >= 0 inside
+        better = score > best_score
+        best_score = np.where(better, score, best_score)
+        best_tri = np.where(better, e, best_tri)
+        best_lam = lam if best_lam is None else np.where(better[None], lam, best_lam)
+    # outside (near the curved surface): clip to the triangle and renormalise
+    lam = np.clip(best_lam, 0.0, None)
+    lam /= lam.sum(axis=0, keepdims=True)
+    return lam, best_tri
 
 
 def _solve_lcp(S: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -98,3 +98,20 @@ def test_first_contact_geometry():
     c = Constriction(p.R_min, p.a, p.R_capillary).scaled(p.R_cell)
     zc = c.first_contact_centre(1.0)
     assert -c.half_length < zc < 0
+
+
+@pytest.fixture(scope="module")
+def maxwell_runs():
+    g = lambda G: TransitGroups(REF["R"], REF["a"], REF["g"], G_star=G)  # noqa: E731
+    return {G: run_transit(g(G), "coarse") for G in (1e4, 20.0, 8.0)}
+
+
+def test_maxwell_transit_tends_to_newtonian_and_softens_with_G(coarse_run, maxwell_runs):
+    """A stiff Maxwell cell (G* = 1e4, λ* = 1e-4) runs the Lagrangian, stress-carrying
+    path and must agree with the Newtonian run to the discretisation difference of the
+    two mesh motions; a softer cell (smaller G*) passes faster (Eq. 21's trend)."""
+    for G, r in maxwell_runs.items():
+        assert r.status == "passed", (G, r.reason)
+        assert r.volume_drift < 2e-3
+    assert maxwell_runs[1e4].T_star == pytest.approx(coarse_run.T_star, rel=0.05)
+    assert maxwell_runs[8.0].T_star < maxwell_runs[20.0].T_star < maxwell_runs[1e4].T_star

@@ -34,10 +34,10 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import Constriction
-from ..materials import ConstantTension, Newtonian
+from ..materials import ConstantTension, Maxwell, Newtonian
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, simulate
-from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
+from ..units import TransitGroups, TransitSI, si_to_transit, transit_to_si
 
 
 @dataclass
@@ -157,15 +157,15 @@ def run_transit(
     if isinstance(params, TransitGroups):
         params = transit_to_si(params)
     groups = si_to_transit(params)  # validates the ranges
-    if not math.isinf(params.G):
-        raise ParameterError("finite G* needs the Maxwell law (FE oracle II); use G_star=inf")
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
     L = params.R_cell
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
     body = Constriction(params.R_min, params.a, params.R_capillary).scaled(L)
     tension = ConstantTension(params.gamma).scaled(S, L)
     load = TransitPressure(1.0, body, touch_tol=1e-9)
-    solver = CellSolver(Newtonian(1.0), tension, bodies=[body], load=load, resolution=res)
+    # scaled units: stress ΔP, time μ/ΔP, so μ = 1 and G = G* (Newtonian: G* = inf)
+    material = Newtonian(1.0) if math.isinf(params.G) else Maxwell(1.0, params.G / S)
+    solver = CellSolver(material, tension, bodies=[body], load=load, resolution=res)
     z0 = body.first_contact_centre(1.0)
     state = solver.initial_state(sphere_curve(64, 1.0, z0))
     _touch(state, body)
