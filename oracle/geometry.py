@@ -137,3 +137,70 @@ class Plane(RigidBody):
 
     def scaled(self, length):
         return Plane((self.point[0] / length, self.point[1] / length), self.n, self.name)
+
+
+@dataclass(frozen=True)
+class FlatPunch(RigidBody):
+    """A flat-ended cylindrical indenter on the axis with a rounded corner, pressing in
+    the -z direction: it occupies r <= radius, z >= tip(t), its edge rounded with
+    ``corner`` radius. The tip moves with the piecewise-constant speed ``speeds`` (z
+    velocities) switching at ``switch_times``: tip(t) = tip0 + ∫ v dt."""
+
+    radius: float
+    corner: float
+    tip0: float
+    speeds: tuple = (0.0,)
+    switch_times: tuple = ()
+    name: str = "indenter"
+
+    def __post_init__(self):
+        if not (0 < self.corner < self.radius):
+            raise ValueError("need 0 < corner radius < indenter radius")
+        if len(self.speeds) != len(self.switch_times) + 1:
+            raise ValueError("speeds needs one entry more than switch_times")
+
+    def tip(self, t: float) -> float:
+        z, t0 = self.tip0, 0.0
+        for v, ts in zip(self.speeds, list(self.switch_times) + [math.inf]):
+            t1 = min(t, ts)
+            if t1 > t0:
+                z += v * (t1 - t0)
+            t0 = ts
+            if t <= ts:
+                break
+        return z
+
+    def velocity(self, t: float = 0.0) -> np.ndarray:
+        k = int(np.searchsorted(np.asarray(self.switch_times, dtype=float), t, side="right"))
+        return np.array([0.0, self.speeds[k]])
+
+    def _sd(self, x, t):
+        # the rounded punch is the sharp one shrunk by `corner`, dilated by a disk
+        c = self.radius - self.corner
+        zc = self.tip(t) + self.corner
+        dr = np.abs(x[0]) - c
+        dz = zc - x[1]
+        pr, pz = np.maximum(dr, 0.0), np.maximum(dz, 0.0)
+        out = np.hypot(pr, pz)
+        inside = (dr <= 0) & (dz <= 0)
+        out = np.where(inside, np.maximum(dr, dz), out)
+        return out, dr, dz, pr, pz, inside
+
+    def gap(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        sd = self._sd(x, t)[0]
+        return sd - self.corner
+
+    def normal(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        sd, dr, dz, pr, pz, inside = self._sd(x, t)
+        n = np.empty_like(x)
+        d = np.where(sd > 0, sd, 1.0)
+        n[0] = np.where(inside, np.where(dr > dz, 1.0, 0.0), pr / d) * np.sign(np.where(x[0] == 0, 1.0, x[0]))
+        n[1] = np.where(inside, np.where(dr > dz, 0.0, -1.0), -pz / d)
+        return n
+
+    def scaled(self, length, time=1.0):
+        return FlatPunch(self.radius / length, self.corner / length, self.tip0 / length,
+                         tuple(v * time / length for v in self.speeds),
+                         tuple(ts / time for ts in self.switch_times), self.name)

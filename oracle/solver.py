@@ -137,6 +137,7 @@ class StepResult:
     max_speed: float
     courant: float
     u_max_all: float
+    body_forces: np.ndarray | None = None  # (n_bodies, 2) force of each body on the cell (full turn)
     tau: np.ndarray | None = None  # new extra stress at the quadrature points (history laws)
     grad: np.ndarray | None = None  # velocity gradient at the quadrature points (history laws)
     u_vertices_full: np.ndarray | None = None
@@ -363,8 +364,8 @@ class CellSolver:
         L_node[1::2] = L_e
         L_node[0::2] = np.maximum(np.concatenate([[L_e[0]], L_e]), np.concatenate([L_e, [L_e[-1]]]))
         limit = self.candidate_distance if self.candidate_distance is not None else 3.0 * self.res.cfl * L_node
-        owners, normals, cvals = [], [], []
-        for body in self.bodies:
+        owners, normals, cvals, which = [], [], [], []
+        for kb, body in enumerate(self.bodies):
             g = body.gap(pts, state.t)
             idx = np.flatnonzero(g < limit)
             if len(idx) == 0:
@@ -372,6 +373,7 @@ class CellSolver:
             nrm = body.normal(pts[:, idx], state.t)
             V = body.velocity(state.t)
             owners.append(idx)
+            which.append(np.full(len(idx), kb))
             normals.append(nrm)
             # a node found (slightly) inside is only kept from going deeper; the position
             # correction after the step puts it back on the surface
@@ -409,10 +411,15 @@ class CellSolver:
         u_vert = np.stack([u[0 : 2 * nv : 2], u[1 : 2 * nv : 2]])
         contact = np.zeros(pts.shape[1], dtype=bool)
         force = np.zeros(2)
+        body_forces = np.zeros((len(self.bodies), 2))
         if len(lam):
             active = lam > 1e-12 * max(1.0, lam.max())
             contact[owners[active]] = True
             force = 2 * np.pi * (normals[:, active] @ lam[active])
+            which = np.concatenate(which)
+            for kb in range(len(self.bodies)):
+                sel = active & (which == kb)
+                body_forces[kb] = 2 * np.pi * (normals[:, sel] @ lam[sel])
         # volume-weighted mean pressure
         W = asm["W"]
         p_q = np.einsum("kq,ke->eq", asm["geo"]["P"], p[th.t])
@@ -451,6 +458,7 @@ class CellSolver:
             p_mean=p_mean,
             contact_nodes=contact,
             contact_force=force,
+            body_forces=body_forces,
             max_speed=float(speed.max()),
             courant=courant,
             u_max_all=float(np.max(np.hypot(u[0::2], u[1::2]))),
@@ -566,34 +574,26 @@ class CellSolver:
 
     def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh):
         """Carry the quadrature-point stress and velocity gradient from the (moved) old
-        mesh to a new triangulation: lumped L2 projection onto continuous P1 fields of
-        the old mesh, evaluated at the new quadrature points (point location in the old
-        triangles; points just outside, near the curved surface, take the nearest
-        element's extrapolation). Smooths at the element scale; counted in
+        mesh to a new triangulation. In each old element the six quadrature values
+        define a unique quadratic (the degree-4 rule has six points), which is evaluated
+        at the new quadrature points that element contains (point location on the old
+        straight triangles; a point just outside, near the curved surface, takes the
+        nearest element's value at its clipped position). No smoothing across elements:
+        a field that is quadratic per element is carried exactly. Counted in
         ``n_transfers``."""
         self.n_transfers += 1
-        # the old mesh at the end of the step (its vertices moved with the material)
-        p_old = old.p + res.dt * res.u_vertices
-        th_old = self.space(old)
-        geo_old = th_old.geometry(old.p, old.mid)  # weights on the configuration solved on
+        p_old = old.p + res.dt * res.u_vertices  # the old mesh at the end of the step
         vals = np.concatenate([res.tau, res.grad], axis=-1)  # (ne, nq, 9)
-        P = geo_old["P"]  # (3, nq)
-        W = geo_old["W"]
-        nv = old.p.shape[1]
-        num = np.zeros((nv, vals.shape[-1]))
-        den = np.zeros(nv)
-        for k in range(3):
-            w = P[k][None, :] * W  # (ne, nq)
-            np.add.at(num, old.t[k], np.einsum("eq,eqc->ec", w, vals))
-            np.add.at(den, old.t[k], w.sum(axis=1))
-        nodal = num / den[:, None]
-        geo_new = new._cache.get("geo") or self.space(new).geometry(new.p, new.mid)
-        Xq, Wq, N, dN, _ = reference()
-        xn = self.space(new).node_coordinates(new.p, new.mid)
-        xq = np.einsum("aie,iq->aeq", xn[:, self.space(new).enodes], N)  # (2, ne', nq)
+        coef = np.einsum("kq,eqc->ekc", _quad_to_p2(), vals)  # P2 nodal values per element
+        th_new = self.space(new)
+        geo_new = new._cache.get("geo") or th_new.geometry(new.p, new.mid)
+        _, _, N, _, _ = reference()
+        xn = th_new.node_coordinates(new.p, new.mid)
+        xq = np.einsum("aie,iq->aeq", xn[:, th_new.enodes], N)  # (2, ne', nq)
         pts = xq.reshape(2, -1)
         lam, tri = _locate(p_old, old.t, pts)
-        out = np.einsum("kn,knc->nc", lam, nodal[old.t[:, tri]])
+        phi = _p2_basis(lam[1], lam[2])  # (6, m) at the reference coordinates
+        out = np.einsum("km,mkc->mc", phi, coef[tri])
         out = out.reshape(xq.shape[1], xq.shape[2], -1)
         new._cache["geo"] = geo_new
         return out[..., :4], out[..., 4:]
@@ -699,6 +699,30 @@ class CellSolver:
         old_pts = _chain_node_points(state.mesh.curve) + res.dt * res.u_nodes
         d = (new_pts[0][:, None] - old_pts[0][None, :]) ** 2 + (new_pts[1][:, None] - old_pts[1][None, :]) ** 2
         return old[np.argmin(d, axis=1)]
+
+
+def _p2_basis(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    """scikit-fem's ElementTriP2 basis (vertices, then edges 0-1, 1-2, 0-2) at reference
+    points: (6, m)."""
+    from skfem import ElementTriP2
+
+    X = np.stack([np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)])
+    e = ElementTriP2()
+    return np.array([e.lbasis(X, i)[0] for i in range(6)])
+
+
+_Q2P = None
+
+
+def _quad_to_p2() -> np.ndarray:
+    """(6, nq) matrix taking values at the degree-4 quadrature points of a triangle to
+    the P2 nodal values of the quadratic through them."""
+    global _Q2P
+    if _Q2P is None:
+        Xq = reference()[0]
+        V = _p2_basis(Xq[0], Xq[1]).T  # V[q, k] = phi_k(x_q)
+        _Q2P = np.linalg.inv(V)
+    return _Q2P
 
 
 def _locate(p: np.ndarray, t: np.ndarray, pts: np.ndarray):
@@ -820,8 +844,11 @@ def simulate(
     max_steps: int = 20000,
     on_step: Callable | None = None,
     cfl_factor: Callable | None = None,
+    t_stops: tuple = (),
 ):
     """Time-step until ``decide`` says done. Returns (state, log, decision, last result).
+    Steps are shortened so as to land exactly on every time in ``t_stops`` (protocol
+    switches such as an indenter reversing).
 
     The step is adapted so that no free-surface node moves more than ``cfl`` of its local
     edge length; a step that overshoots by more than 2x is repeated with a smaller dt.
@@ -836,6 +863,13 @@ def simulate(
     for _ in range(max_steps):
         new_state = None
         mesh_error = ""
+        for ts in t_stops:
+            if state.t < ts - 1e-12 * max(1.0, ts):
+                if state.t + dt > ts - 1e-9 * dt:
+                    dt = ts - state.t
+                elif state.t + 2 * dt > ts:  # two even steps rather than a sliver
+                    dt = 0.5 * (ts - state.t)
+                break
         for _attempt in range(30):
             try:
                 res = solver.step(state, dt)

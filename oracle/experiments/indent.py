@@ -1,0 +1,180 @@
+"""Indentation of a Maxwell cell (Worthen et al. 1989 protocol; PHYSICS.md §3).
+
+Configuration only: the cell (radius R_cell) rests on a rigid flat substrate and a rigid
+flat-ended cylindrical indenter (radius 1 µm, corner radius 0.15 µm) on the axis presses
+it at 5.1 µm/s to 1.5 µm, then returns at the same speed to zero displacement. Both
+contacts are frictionless; there is no external pressure. t = 0 when the undeformed
+sphere touches both.
+
+Scaled units inside: lengths / R_cell, stresses / G, times / λ (λ = μ/G), so the cell has
+μ = G = 1 and the problem depends on λV/R_cell and γ/(G R_cell) only (the similarity of
+PHYSICS.md §3) besides the fixed geometry ratios and Δ_max / R_cell.
+
+Outputs: indenter force F(t) (compressive positive, nN), depth Δ(t), F(Δ) for both
+strokes, stiffness (least-squares slope of F against Δ on the loading stroke over the
+fit window, default 0.5–1.5 µm, the linear compressive part), hysteresis (area between
+the loading and unloading branches, ∮ F dΔ, in nN·µm = fJ), and the shapes at maximum
+indentation and at return.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import __version__
+from ..geometry import FlatPunch, Plane
+from ..materials import ConstantTension, Maxwell
+from ..mesh import sphere_curve
+from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
+from ..units import ParameterError
+
+
+@dataclass(frozen=True)
+class IndentProtocol:
+    """SI inputs of an indentation (defaults: Worthen et al. 1989, Bathe et al. 2002)."""
+
+    G: float  # Pa
+    mu: float  # Pa s
+    gamma: float  # N/m
+    R_cell: float = 4.0e-6
+    indenter_radius: float = 1.0e-6
+    corner_radius: float = 0.15e-6
+    speed: float = 5.1e-6  # m/s
+    depth: float = 1.5e-6  # m
+    fit_window: tuple = (0.5e-6, 1.5e-6)  # depth range of the stiffness fit (m)
+
+    def validate(self):
+        for name in ("G", "mu", "R_cell", "indenter_radius", "corner_radius", "speed", "depth"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be a positive finite number, got {v!r}")
+        if not (math.isfinite(self.gamma) and self.gamma >= 0):
+            raise ParameterError(f"gamma must be a non-negative finite number, got {self.gamma!r}")
+        if not self.corner_radius < self.indenter_radius < self.R_cell:
+            raise ParameterError("need corner radius < indenter radius < R_cell")
+        if not self.depth < self.R_cell:
+            raise ParameterError("depth must be below R_cell")
+        lo, hi = self.fit_window
+        if not (0 <= lo < hi <= self.depth):
+            raise ParameterError("fit window must lie within [0, depth]")
+
+    @property
+    def t_turn(self) -> float:
+        return self.depth / self.speed
+
+    @property
+    def relaxation_time(self) -> float:
+        return self.mu / self.G
+
+
+@dataclass
+class IndentResult:
+    status: str
+    reason: str
+    protocol: IndentProtocol
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # s
+    depth: np.ndarray = field(default_factory=lambda: np.zeros(0))  # m
+    force: np.ndarray = field(default_factory=lambda: np.zeros(0))  # N, compressive > 0
+    stiffness: float = float("nan")  # N/m
+    hysteresis: float = float("nan")  # J (area between branches)
+    peak_force: float = float("nan")  # N
+    shape_max: np.ndarray | None = None  # (2, nodes) m, at maximum indentation
+    shape_end: np.ndarray | None = None  # at return
+    steps: int = 0
+    wall_s: float = 0.0
+    volume_drift: float = float("nan")
+    resolution: dict = field(default_factory=dict)
+    oracle_version: str = __version__
+
+    def summary(self) -> dict:
+        p = self.protocol
+        return dict(
+            experiment="indent", G_Pa=p.G, mu_Pa_s=p.mu, gamma_pN_per_um=p.gamma * 1e6,
+            stiffness_nN_per_um=self.stiffness * 1e3, hysteresis=self.hysteresis * 1e15,
+            hysteresis_units="nN um", peak_force_nN=self.peak_force * 1e9,
+            fit_window_um=[w * 1e6 for w in p.fit_window], status=self.status, reason=self.reason,
+            steps=self.steps, wall_s=self.wall_s, volume_drift=self.volume_drift,
+            t=self.t.tolist(), depth=(self.depth * 1e6).tolist(), force_nN=(self.force * 1e9).tolist(),
+            resolution=self.resolution.get("name", ""), oracle_version=self.oracle_version,
+        )
+
+
+def indent_resolution(name: str = "default") -> Resolution:
+    """The transit presets with a finer contact zone (the 0.15 µm corner is 0.0375 R_cell)
+    and a step bound of 1/300 of a stroke."""
+    base = Resolution.named(name)
+    base.contact_factor = 0.25
+    base.h_min_factor = 0.2
+    return base
+
+
+def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
+               on_step=None) -> IndentResult:
+    t_wall = time.perf_counter()
+    protocol.validate()
+    res = resolution if isinstance(resolution, Resolution) else indent_resolution(resolution)
+    L = protocol.R_cell
+    S = protocol.G
+    tau = protocol.relaxation_time
+    punch = FlatPunch(protocol.indenter_radius, protocol.corner_radius, L,
+                      speeds=(-protocol.speed, protocol.speed), switch_times=(protocol.t_turn,)).scaled(L, tau)
+    floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
+    material = Maxwell(1.0, 1.0)
+    tension = ConstantTension(protocol.gamma).scaled(S, L)
+    solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res)
+    state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
+    t_turn = protocol.t_turn / tau
+    t_end = 2 * t_turn
+    V0 = state.mesh.volume()
+    state.volume0 = V0
+    forces = [0.0]
+    shapes = {}
+
+    def decide(st, r, log):
+        forces.append(-float(r.body_forces[0][1]))  # indenter on cell, -z: compressive > 0
+        if abs(st.t - t_turn) < 1e-9 * t_turn:
+            shapes["max"] = st.mesh.curve.node_points().copy()
+        if st.t >= t_end * (1 - 1e-12):
+            shapes["end"] = st.mesh.curve.node_points().copy()
+            return Decision(True, "ok", "protocol completed")
+        return Decision(False)
+
+    dt_max = t_turn / steps_per_stroke
+    try:
+        state, log, decision, last = simulate(solver, state, decide, dt0=dt_max / 4, dt_max=dt_max,
+                                              on_step=on_step, t_stops=(t_turn, t_end))
+    except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
+        return IndentResult("failed", f"{type(exc).__name__}: {exc}", protocol, wall_s=time.perf_counter() - t_wall,
+                            resolution=res.as_dict())
+    h = log.arrays()
+    t = h["t"]
+    F = np.asarray(forces[: len(t)]) * S * L**2
+    depth_s = np.where(t <= t_turn, t, 2 * t_turn - t) * (protocol.speed * tau / L)
+    depth = depth_s * L
+    out = IndentResult(decision.status if decision.status != "ok" else "ok", decision.reason, protocol,
+                       t=t * tau, depth=depth, force=F, steps=len(t) - 1, wall_s=0.0,
+                       volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))), resolution=res.as_dict())
+    if decision.status != "ok":
+        out.wall_s = time.perf_counter() - t_wall
+        return out
+    load = t <= t_turn * (1 + 1e-12)
+    lo, hi = protocol.fit_window
+    win = load & (depth >= lo) & (depth <= hi)
+    if win.sum() >= 3:
+        out.stiffness = float(np.polyfit(depth[win], F[win], 1)[0])
+    # hysteresis: ∮ F dΔ = ∫_load F dΔ − ∫_unload F dΔ (both over increasing Δ)
+    unload = t >= t_turn * (1 - 1e-12)
+    w_load = np.trapezoid(F[load], depth[load])
+    w_unload = -np.trapezoid(F[unload], depth[unload])
+    out.hysteresis = float(w_load - w_unload)
+    out.peak_force = float(F.max())
+    if "max" in shapes:
+        out.shape_max = shapes["max"] * L
+    if "end" in shapes:
+        out.shape_end = shapes["end"] * L
+    out.wall_s = time.perf_counter() - t_wall
+    return out
