@@ -1,6 +1,7 @@
 """The ``transit`` command line: a thin layer over the Python API.
 
-    transit oracle transit --R-star 0.625 --a-star 2.19 --gamma-star 0.28 [--json]
+    transit oracle transit --R-star 0.625 --a-star 2.19 --gamma-star 0.28 [--G-star 8] [--json]
+    transit oracle indent --G 185 --mu 30.8 --gamma 31 [--json]
     transit oracle relax --mode 2 --amplitude 0.01 [--json]
     transit oracle static [--json]
     transit store info FILE
@@ -122,6 +123,28 @@ def cmd_static(args) -> int:
     return 0
 
 
+def cmd_indent(args) -> int:
+    from .experiments.indent import IndentProtocol, run_indent
+
+    proto = IndentProtocol(
+        G=args.G, mu=args.mu, gamma=args.gamma * 1e-6, R_cell=args.R_cell * 1e-6,
+        indenter_radius=args.indenter_radius * 1e-6, corner_radius=args.corner_radius * 1e-6,
+        speed=args.speed * 1e-6, depth=args.depth * 1e-6,
+        fit_window=(args.fit_from * 1e-6, (args.fit_to if args.fit_to is not None else args.depth) * 1e-6),
+    )
+    proto.validate()
+    res = run_indent(proto, resolution=args.resolution)
+    s = res.summary()
+    _emit(s, args.json, [
+        f"status      {res.status}" + (f" ({res.reason})" if res.reason else ""),
+        f"stiffness   {s['stiffness_nN_per_um']:.4g} nN/um  (loading stroke, depth {s['fit_window_um'][0]:g}-{s['fit_window_um'][1]:g} um)",
+        f"hysteresis  {s['hysteresis']:.4g} nN um",
+        f"peak force  {s['peak_force_nN']:.4g} nN",
+        f"steps {res.steps}, wall {res.wall_s:.1f} s, volume drift {res.volume_drift:.1e}",
+    ])
+    return 0 if res.status != "failed" else 1
+
+
 def cmd_store_info(args) -> int:
     from .store import SampleStore
 
@@ -163,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
-    so = po.add_subparsers(dest="experiment", metavar="{transit,relax,static}")
+    so = po.add_subparsers(dest="experiment", metavar="{transit,indent,relax,static}")
     so.required = True
 
     pt = so.add_parser("transit", help="capillary transit in the Eq. 10 geometry (plasma inviscid)")
@@ -176,6 +199,21 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--store", help="append the run to this HDF5 sample store")
     pt.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     pt.set_defaults(func=cmd_transit)
+
+    pn = so.add_parser("indent", help="indentation of a Maxwell cell (Worthen et al. 1989 protocol)")
+    pn.add_argument("--G", type=_float, required=True, help="shear modulus (Pa)")
+    pn.add_argument("--mu", type=_float, required=True, help="viscosity (Pa s)")
+    pn.add_argument("--gamma", type=_float, required=True, help="cortical tension (pN/um)")
+    pn.add_argument("--R-cell", type=_float, default=4.0, help="cell radius (um)")
+    pn.add_argument("--indenter-radius", type=_float, default=1.0, help="flat punch radius (um)")
+    pn.add_argument("--corner-radius", type=_float, default=0.15, help="punch corner radius (um)")
+    pn.add_argument("--speed", type=_float, default=5.1, help="indenter speed (um/s)")
+    pn.add_argument("--depth", type=_float, default=1.5, help="maximum depth (um)")
+    pn.add_argument("--fit-from", type=_float, default=0.0, help="stiffness fit window start (um)")
+    pn.add_argument("--fit-to", type=_float, default=None, help="stiffness fit window end (um; default: depth)")
+    pn.add_argument("--resolution", default="default", help="coarse | default | fine")
+    pn.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    pn.set_defaults(func=cmd_indent)
 
     pr = so.add_parser("relax", help="small-amplitude relaxation of an l-mode shape perturbation")
     pr.add_argument("--mode", type=int, default=2, help="spherical-harmonic degree l >= 2")

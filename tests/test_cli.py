@@ -73,3 +73,36 @@ def test_help_everywhere():
                  ["oracle", "static", "--help"], ["store", "info", "--help"]):
         code, out, _ = run_cli(*args)
         assert code == 0 and "usage" in out
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--G", "0", "--mu", "30.8", "--gamma", "31"],
+        ["--G", "185", "--mu", "-1", "--gamma", "31"],
+        ["--G", "185", "--mu", "30.8", "--gamma", "nan"],
+        ["--G", "185", "--mu", "30.8", "--gamma", "31", "--depth", "5"],
+        ["--G", "185", "--mu", "30.8", "--gamma", "31", "--corner-radius", "2"],
+        ["--G", "185", "--mu", "30.8", "--gamma", "31", "--fit-to", "3"],
+        ["--G", "185", "--mu", "30.8", "--gamma", "31", "--resolution", "ultra"],
+    ],
+)
+def test_indent_bad_input(args):
+    code, out, err = run_cli("oracle", "indent", *args)
+    assert code == 2
+    lines = [l for l in err.strip().splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("transit: error:"), err
+    assert out == ""
+
+
+def test_indent_json_keys(capsys):
+    assert main(["oracle", "indent", "--G", "185", "--mu", "30.8", "--gamma", "31", "--resolution", "coarse",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for k in ("stiffness_nN_per_um", "hysteresis", "t", "depth", "force_nN", "status"):
+        assert k in out
+    assert out["status"] == "ok"
+    # Table 1, row 1 (0.540 nN/um): the coarse mesh is within 10%
+    assert out["stiffness_nN_per_um"] == pytest.approx(0.540, rel=0.10)
+    assert out["hysteresis"] > 0
+    assert len(out["t"]) == len(out["force_nN"]) == len(out["depth"])

@@ -12,7 +12,10 @@ PHYSICS.md §3) besides the fixed geometry ratios and Δ_max / R_cell.
 
 Outputs: indenter force F(t) (compressive positive, nN), depth Δ(t), F(Δ) for both
 strokes, stiffness (least-squares slope of F against Δ on the loading stroke over the
-fit window, default 0.5–1.5 µm, the linear compressive part), hysteresis (area between
+fit window, default the whole stroke 0–1.5 µm: the paper defines the stiffness as "the
+slope of the linear, compressive portion" without a window, and the computed loading
+curve is close to linear over the whole stroke; docs/validation/indent_table1.md gives
+the slope for other windows), hysteresis (area between
 the loading and unloading branches, ∮ F dΔ, in nN·µm = fJ), and the shapes at maximum
 indentation and at return.
 """
@@ -45,7 +48,7 @@ class IndentProtocol:
     corner_radius: float = 0.15e-6
     speed: float = 5.1e-6  # m/s
     depth: float = 1.5e-6  # m
-    fit_window: tuple = (0.5e-6, 1.5e-6)  # depth range of the stiffness fit (m)
+    fit_window: tuple = (0.0, 1.5e-6)  # depth range of the stiffness fit (m): the loading stroke
 
     def validate(self):
         for name in ("G", "mu", "R_cell", "indenter_radius", "corner_radius", "speed", "depth"):
