@@ -880,11 +880,15 @@ def simulate(
             if res.courant > 2.0 * cfl:
                 dt = dt * max(0.05, 0.8 * cfl / res.courant)
                 continue
-            if prev_speed > 0 and res.max_speed > 50.0 * prev_speed and res.contact_nodes.any():
+            if (prev_speed > 0 and res.max_speed > 50.0 * prev_speed and res.contact_nodes.any()
+                    and not getattr(solver.material, "has_history", False)):
                 # a legitimate acceleration is spread over many accepted steps; a jump
                 # by 50x within one step while still in contact is a failed contact solve:
                 # take a smaller step (losing the last contact frees the cell: that is
-                # the end of a transit, for the experiment's stop rule to see)
+                # the end of a transit, for the experiment's stop rule to see). Not for a
+                # cell with memory: near its elastic limit (μ_eff = G dt) a small
+                # out-of-balance prestress, e.g. after a stress transfer, gives a velocity
+                # ~ 1/dt at a displacement independent of dt; the cfl check bounds that)
                 mesh_error = f"solver: speed jumped {res.max_speed / prev_speed:.3g}x in one step"
                 dt *= 0.25
                 continue
