@@ -2,6 +2,7 @@
 
     transit oracle transit --R-star 0.625 --a-star 2.19 --gamma-star 0.28 [--G-star 8] [--json]
     transit oracle indent --G 185 --mu 30.8 --gamma 31 [--json]
+    transit oracle taper --alpha-deg 3 --Gamma-star 0.015 [--json]
     transit oracle relax --mode 2 --amplitude 0.01 [--json]
     transit oracle static [--json]
     transit store info FILE
@@ -145,6 +146,19 @@ def cmd_indent(args) -> int:
     return 0 if res.status != "failed" else 1
 
 
+def cmd_taper(args) -> int:
+    from .experiments.taper import run_taper
+
+    res = run_taper(args.alpha_deg, args.Gamma_star, resolution=args.resolution, t_star_end=args.t_end)
+    s = res.summary()
+    _emit(s, args.json, [
+        f"status      {res.status}" + (f" ({res.reason})" if res.reason else ""),
+        f"L/D0 at t*=2.7  {s['L_over_D0_at_2_7']:.4g}",
+        f"steps {res.steps}, wall {res.wall_s:.1f} s, volume drift {res.volume_drift:.1e}",
+    ])
+    return 0 if res.status != "failed" else 1
+
+
 def cmd_store_info(args) -> int:
     from .store import SampleStore
 
@@ -186,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
-    so = po.add_subparsers(dest="experiment", metavar="{transit,indent,relax,static}")
+    so = po.add_subparsers(dest="experiment", metavar="{transit,indent,taper,relax,static}")
     so.required = True
 
     pt = so.add_parser("transit", help="capillary transit in the Eq. 10 geometry (plasma inviscid)")
@@ -214,6 +228,14 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--resolution", default="default", help="coarse | default | fine")
     pn.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     pn.set_defaults(func=cmd_indent)
+
+    pp = so.add_parser("taper", help="tapered-tube entry of a Newtonian drop (Tran-Son-Tay et al. 1994)")
+    pp.add_argument("--alpha-deg", type=_float, required=True, help="cone half-angle (degrees)")
+    pp.add_argument("--Gamma-star", type=_float, required=True, help="gamma / (dP D0)")
+    pp.add_argument("--t-end", type=_float, default=3.0, help="end time t* = t dP / mu")
+    pp.add_argument("--resolution", default="default", help="coarse | default | fine")
+    pp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    pp.set_defaults(func=cmd_taper)
 
     pr = so.add_parser("relax", help="small-amplitude relaxation of an l-mode shape perturbation")
     pr.add_argument("--mode", type=int, default=2, help="spherical-harmonic degree l >= 2")

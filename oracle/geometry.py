@@ -204,3 +204,73 @@ class FlatPunch(RigidBody):
         return FlatPunch(self.radius / length, self.corner / length, self.tip0 / length,
                          tuple(v * time / length for v in self.speeds),
                          tuple(ts / time for ts in self.switch_times), self.name)
+
+
+@dataclass(frozen=True)
+class Cone(RigidBody):
+    """A tapered tube: lumen r < r_w(z) = radius0 - z tan(alpha), narrowing downstream
+    (+z) with half-angle ``alpha`` (radians)."""
+
+    radius0: float
+    alpha: float
+    name: str = "cone"
+
+    def __post_init__(self):
+        if not (0 < self.alpha < math.pi / 2):
+            raise ValueError("need 0 < alpha < pi/2")
+        if not self.radius0 > 0:
+            raise ValueError("need radius0 > 0")
+
+    def gap(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        rw = self.radius0 - x[1] * math.tan(self.alpha)
+        return (rw - x[0]) * math.cos(self.alpha)
+
+    def normal(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        n = np.empty_like(x)
+        n[0] = -math.cos(self.alpha)
+        n[1] = -math.sin(self.alpha)
+        return n
+
+    def scaled(self, length):
+        return Cone(self.radius0 / length, self.alpha, self.name)
+
+
+@dataclass(frozen=True)
+class Pipette(RigidBody):
+    """A micropipette mouth: a straight tube of inner radius ``radius`` along +z from
+    z = 0, its end face the plane z = 0 for r beyond the tube, the inner edge rounded
+    with ``corner`` radius. The wall occupies r >= radius, z >= 0 (rounded)."""
+
+    radius: float
+    corner: float
+    name: str = "pipette"
+
+    def __post_init__(self):
+        if not (self.radius > 0 and self.corner > 0):
+            raise ValueError("need radius > 0 and corner > 0")
+
+    def _sd(self, x):
+        dr = (self.radius + self.corner) - x[0]
+        dz = self.corner - x[1]
+        pr, pz = np.maximum(dr, 0.0), np.maximum(dz, 0.0)
+        out = np.hypot(pr, pz)
+        inside = (dr <= 0) & (dz <= 0)
+        return np.where(inside, np.maximum(dr, dz), out), dr, dz, pr, pz, inside
+
+    def gap(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        return self._sd(x)[0] - self.corner
+
+    def normal(self, x, t=0.0):
+        x = np.asarray(x, dtype=float)
+        sd, dr, dz, pr, pz, inside = self._sd(x)
+        d = np.where(sd > 0, sd, 1.0)
+        n = np.empty_like(x)
+        n[0] = np.where(inside, np.where(dr > dz, -1.0, 0.0), -pr / d)
+        n[1] = np.where(inside, np.where(dr > dz, 0.0, -1.0), -pz / d)
+        return n
+
+    def scaled(self, length):
+        return Pipette(self.radius / length, self.corner / length, self.name)

@@ -54,6 +54,7 @@ class Resolution:
     h: float = 0.10  # target free-surface edge length
     curvature_resolution: float = 0.20  # edge length <= this / |curvature|
     contact_factor: float = 0.5  # edge length near contact = h * this
+    contact_band: float = 0.25  # "near contact": gap below this * h
     h_min_factor: float = 0.3  # edge length >= this * h
     cfl: float = 0.10  # max node displacement per step / local edge length
     intorder: int = 4
@@ -81,6 +82,7 @@ class Resolution:
             h=self.h * h_factor,
             curvature_resolution=self.curvature_resolution * h_factor,
             contact_factor=self.contact_factor,
+            contact_band=self.contact_band,
             h_min_factor=self.h_min_factor,
             cfl=self.cfl * dt_factor,
             intorder=self.intorder,
@@ -239,7 +241,7 @@ class CellSolver:
             h = np.minimum(h, res.curvature_resolution / np.maximum(kappa, 1e-12))
         if self.bodies:
             gaps = np.min([b.gap(curve.X) for b in self.bodies], axis=0)
-            near = gaps < 0.25 * res.h
+            near = gaps < res.contact_band * res.h
             if contact_nodes is not None and contact_nodes.any():
                 near |= contact_nodes[0::2]
             h = np.where(near, np.minimum(h, res.h * res.contact_factor), h)
@@ -863,7 +865,7 @@ def simulate(
     for _ in range(max_steps):
         new_state = None
         mesh_error = ""
-        for ts in t_stops:
+        for ts in sorted(t_stops):
             if state.t < ts - 1e-12 * max(1.0, ts):
                 if state.t + dt > ts - 1e-9 * dt:
                     dt = ts - state.t

@@ -106,3 +106,12 @@ def test_indent_json_keys(capsys):
     assert out["stiffness_nN_per_um"] == pytest.approx(0.540, rel=0.10)
     assert out["hysteresis"] > 0
     assert len(out["t"]) == len(out["force_nN"]) == len(out["depth"])
+
+
+@pytest.mark.parametrize("args", [["--alpha-deg", "0", "--Gamma-star", "0.015"],
+                                  ["--alpha-deg", "3", "--Gamma-star", "-1"],
+                                  ["--alpha-deg", "nan", "--Gamma-star", "0.015"]])
+def test_taper_bad_input(args):
+    code, out, err = run_cli("oracle", "taper", *args)
+    assert code == 2 and out == ""
+    assert err.strip().startswith("transit: error:")

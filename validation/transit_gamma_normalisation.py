@@ -30,6 +30,7 @@ from oracle.experiments.transit import run_transit, transit_record  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
 from oracle.units import TransitGroups  # noqa: E402
 from surrogate.baseline import eq22  # noqa: E402
+from _report import write_outputs  # noqa: E402
 from transit_newtonian import GRID, fit_exponents  # noqa: E402
 
 OUT = ROOT / "docs" / "validation"
@@ -100,9 +101,7 @@ def report():
         out["fit"] = dict(C=p[0], alpha=p[1], beta=p[2], se=se.tolist(), rms_log=rms, n=len(Ts))
         L += ["", f"Fit of T* = C a*^α (R*^β − 1): C = {p[0]:.3f} ± {se[0]:.3f}, α = {p[1]:.3f} ± {se[1]:.3f} "
               f"(Eq. 22: −0.50), β = {p[2]:.2f} ± {se[2]:.2f} (Eq. 22: −5.0); rms log residual {rms:.3f}, n = {len(Ts)}"]
-    (OUT / "transit_gamma_normalisation.json").write_text(json.dumps(out, indent=1))
-    (OUT / "transit_gamma_normalisation.md").write_text("\n".join(L) + "\n")
-    print("\n".join(L))
+    write_outputs("transit_gamma_normalisation", out, L)
 
 
 if __name__ == "__main__":

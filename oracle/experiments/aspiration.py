@@ -1,0 +1,116 @@
+"""Micropipette-like entrance: a cell pushed by ΔP into a pipette of radius R_p whose
+inner edge is rounded with radius a (a* = a/R_cell small: 0.25, 0.5), as the a* → 0
+limit of the paper's Fig. 10 (PHYSICS.md §2) and the experiment behind DATA.md's
+aspiration data.
+
+Configuration: the cell (sphere) starts touching the mouth from below (z < 0); ΔP on the
+free surface outside the contact ring (upstream), 0 inside the pipette; frictionless
+contact; plasma inviscid. Outputs: the aspirated length L_p(t) (front pole above the
+mouth plane z = 0), the entry time (L_p reaches R_cell, or the cell passes) and the
+apparent viscosity of the liquid-drop relation of DATA.md,
+
+    μ_app = R_p (ΔP − ΔP_crit) / [m (dL_p/dt) (1 − R_p/R_cell)],  ΔP_crit = 2γ(1/R_p − 1/R_cell),
+
+evaluated with the model's own dL_p/dt and reported as the effective m: the value that
+makes μ_app equal the model's viscosity (the literature uses m ≈ 6).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import __version__
+from ..geometry import Pipette
+from ..materials import ConstantTension, Newtonian
+from ..mesh import sphere_curve
+from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
+from ..units import ParameterError
+from .transit import TransitPressure, _touch
+
+
+@dataclass
+class AspirationResult:
+    status: str
+    reason: str
+    R_star: float  # R_p / R_cell
+    a_star: float
+    gamma_star: float  # γ / (ΔP R_p)
+    t_star: np.ndarray = field(default_factory=lambda: np.zeros(0))  # tΔP/μ
+    Lp: np.ndarray = field(default_factory=lambda: np.zeros(0))  # aspirated length / R_cell
+    entry_time_star: float = float("nan")
+    rate: float = float("nan")  # dL_p/dt (R_cell ΔP/μ) over the fit range
+    m_eff: float = float("nan")
+    fit_range: tuple = (float("nan"), float("nan"))
+    steps: int = 0
+    wall_s: float = 0.0
+    volume_drift: float = float("nan")
+    oracle_version: str = __version__
+
+    def summary(self) -> dict:
+        return dict(experiment="aspiration", R_star=self.R_star, a_star=self.a_star, gamma_star=self.gamma_star,
+                    status=self.status, reason=self.reason, entry_time_star=self.entry_time_star, rate=self.rate,
+                    m_eff=self.m_eff, fit_range=list(self.fit_range), steps=self.steps, wall_s=self.wall_s,
+                    volume_drift=self.volume_drift)
+
+
+def run_aspiration(R_star: float, a_star: float, gamma_star: float, resolution: str | Resolution = "default",
+                   t_star_max: float = 200.0) -> AspirationResult:
+    t_wall = time.perf_counter()
+    for name, v, lo, hi in (("R*", R_star, 0.0, 1.0), ("a*", a_star, 0.0, math.inf)):
+        if not (math.isfinite(v) and lo < v < hi):
+            raise ParameterError(f"{name} must be in ({lo}, {hi}), got {v!r}")
+    if not (math.isfinite(gamma_star) and gamma_star >= 0):
+        raise ParameterError(f"gamma* must be a non-negative finite number, got {gamma_star!r}")
+    res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
+    # scaled: length R_cell, stress ΔP, time μ/ΔP; γ/(ΔP R_cell) = γ* R*
+    body = Pipette(R_star, a_star)
+    tension = ConstantTension(gamma_star * R_star)
+    load = TransitPressure(1.0, body, touch_tol=1e-9)
+    solver = CellSolver(Newtonian(1.0), tension, bodies=[body], load=load, resolution=res)
+    # start below the mouth: the sphere touching the rounded edge
+    state = solver.initial_state(sphere_curve(64, 1.0, -1.0 - a_star))
+    _touch(state, body)
+    V0 = state.mesh.volume()
+    state.volume0 = V0
+    slow = {"n": 0}
+
+    def decide(st, r, log):
+        Lp = st.mesh.curve.X[1, -1]
+        if Lp >= 1.0:
+            return Decision(True, "entered", "aspirated length reached R_cell")
+        slow["n"] = slow["n"] + 1 if r.max_speed < 1e-5 else 0
+        if slow["n"] >= 20:
+            return Decision(True, "blocked", f"at rest with L_p = {Lp:.4f} R_cell (below the critical pressure)")
+        if st.t > t_star_max:
+            if r.max_speed < 1e-3:
+                return Decision(True, "blocked", f"no entry by t* = {t_star_max:g}: creeping at {r.max_speed:.2e} "
+                                f"ΔP R/μ with L_p = {Lp:.4f} R_cell (below the critical pressure)")
+            return Decision(True, "failed", f"no entry by t* = {t_star_max:g} while moving at {r.max_speed:.2e}")
+        return Decision(False)
+
+    try:
+        state, log, decision, _ = simulate(solver, state, decide, dt0=res.cfl * res.h * res.contact_factor)
+    except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
+        return AspirationResult("failed", f"{type(exc).__name__}: {exc}", R_star, a_star, gamma_star,
+                                wall_s=time.perf_counter() - t_wall)
+    h = log.arrays()
+    t, Lp = h["t"], h["z_front"]
+    out = AspirationResult(decision.status, decision.reason, R_star, a_star, gamma_star, t_star=t, Lp=Lp,
+                           steps=len(t) - 1, wall_s=0.0, volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))))
+    if decision.status == "entered":
+        out.entry_time_star = float(t[-1])
+        # the liquid-drop relation describes the steady entry once the projection is a
+        # cylinder: fit dL_p/dt for R_p <= L_p <= 0.9 R_cell
+        lo, hi = R_star, 0.9
+        w = (Lp >= lo) & (Lp <= hi)
+        if w.sum() >= 5:
+            out.rate = float(np.polyfit(t[w], Lp[w], 1)[0])
+            out.fit_range = (lo, hi)
+            dP_crit = 2.0 * gamma_star * R_star * (1.0 / R_star - 1.0)  # scaled: 2γ(1/R_p − 1/R_cell)
+            out.m_eff = float(R_star * (1.0 - dP_crit) / (out.rate * (1.0 - R_star)))
+    out.wall_s = time.perf_counter() - t_wall
+    return out
