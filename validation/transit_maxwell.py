@@ -38,6 +38,26 @@ GAMMA = 0.28
 RS = (0.625, 0.6875, 0.75)
 AS = (2.19, 10.0, 44.2)
 GS = (2.0, 4.0, 8.0, 20.0, 80.0)
+SNAP = 1e-4  # T* below this: elastic snap-through (see the notes the report writes)
+NOTES = [
+    "",
+    "Notes (measured, oracle 0.2.0):",
+    "- \"snap\": the cell passed within T* < 1e-4. The load ΔP is applied at first contact; a soft cell "
+    "(G* ≤ 4) then deforms elastically by O(R_cell/G*) at once, and where that alone is enough to pass (a* ≥ 10) "
+    "the transit takes no viscous time. That is the likely reading (the Maxwell model's answer to a suddenly "
+    "applied load), not yet verified: the check is to ramp the load up over a time ≫ λ and see T* become finite. "
+    "Until then treat these entries as unverified; a load that builds up as the cell enters (viscous plasma) "
+    "would give a finite T*.",
+    "- \"failed\" (R* = 0.75, a* = 2.19, G* = 2): the time step collapsed; near the elastic limit the explicit "
+    "convected part of the stress update lets the velocity grow without bound (recorded with its reason).",
+    "- The Maxwell path moves the mesh with the material and the Newtonian path moves surface nodes normally; "
+    "at G* = 1e4 (λ* = 1e-4) the two differ: R* = 0.75, a* = 44.2 gives T* = 0.2786 against the Newtonian "
+    "0.2921 (−4.6 %), coarse R* = 0.75, a* = 2.19 gives 1.319 against 1.366 (−3.5 %). The Newtonian path "
+    "converges to a value ~3 % below its default (first order in h, transit_newtonian_discussion.md), so "
+    "the Maxwell path is not necessarily the less accurate; the \"Newtonian\" column is the Newtonian path.",
+    "- At R* = 0.75, a* = 44.2, T* keeps rising with G*: 0.2039 (20), 0.2541 (80), 0.2711 (320), 0.2761 (1000), "
+    "0.2786 (1e4); the plateau the paper reports above G* ≈ 20 is reached at small a* and R* only.",
+]
 
 
 def _key(R, a, G):
@@ -101,7 +121,9 @@ def report():
                 out["runs"].append(dict(R_star=R, a_star=a, G_star=G, T_star=t, eq21=e, status=rec.status,
                                         reason=rec.reason, steps=rec.outputs["steps"], wall_s=rec.wall_s,
                                         volume_drift=rec.outputs["volume_drift"]))
-                if rec.status == "passed":
+                if rec.status == "passed" and t < SNAP:
+                    cells.append(f"snap ({t:.0e})")
+                elif rec.status == "passed":
                     cells.append(f"{t:.4g} ({t / e:.2f})")
                     if G >= 8:
                         ratios_ge8.append(t / e)
@@ -116,6 +138,7 @@ def report():
         out["eq21_ratio_Gge8"] = dict(min=float(r.min()), max=float(r.max()), median=float(np.median(r)))
         L += ["", f"FE / Eq. 21 for G* ≥ 8: {r.min():.3f} – {r.max():.3f} (median {np.median(r):.3f}); "
               "acceptance ±20 %."]
+    L += NOTES
     walls = [x["wall_s"] for x in out["runs"]]
     if walls:
         L += [f"Wall time per run (two runs at a time on the two cores): median {np.median(walls):.0f} s, "
