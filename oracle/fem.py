@@ -21,6 +21,8 @@ removes the perturbation from the solution (residual checked; SuperLU is the fal
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import splu
@@ -42,7 +44,8 @@ def _reference():
 
 
 _REF = None
-import os
+# ORACLE_FORCE_LU=1 solves every step with SuperLU instead of QDLDL (a cross-check of the
+# linear algebra; results agree to round-off on the rigid-translation floor, ~1e-8)
 _FORCE_LU = bool(os.environ.get("ORACLE_FORCE_LU"))
 
 

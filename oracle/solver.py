@@ -22,7 +22,10 @@ incompressible cell (Taylor–Hood P2/P1 on six-node isoparametric triangles, ax
 
 Positions move with the computed velocity (forward position update, implicit
 velocity: the scheme is first order in dt). The free surface is a chain of quadratic
-edges carried by the material; the mesh is rebuilt from it (gmsh) whenever it is worth it.
+edges; between gmsh remeshes the triangulation moves with it (harmonic extension for a
+Newtonian cell, with the material for a cell with memory, whose stress lives at the
+quadrature points and is transferred on remeshing). Method and safeguards:
+docs/oracle.md.
 """
 
 from __future__ import annotations
@@ -142,7 +145,6 @@ class StepResult:
     body_forces: np.ndarray | None = None  # (n_bodies, 2) force of each body on the cell (full turn)
     tau: np.ndarray | None = None  # new extra stress at the quadrature points (history laws)
     grad: np.ndarray | None = None  # velocity gradient at the quadrature points (history laws)
-    u_vertices_full: np.ndarray | None = None
 
 
 def node_normals(curve: ChainCurve) -> np.ndarray:
@@ -452,7 +454,6 @@ class CellSolver:
         return StepResult(
             tau=tau_new,
             grad=grad,
-            u_vertices_full=np.stack([u[0 : 2 * th.n_nodes : 2], u[1 : 2 * th.n_nodes : 2]]),
             dt=dt,
             u_nodes=u_nodes,
             u_vertices=u_vert,
@@ -875,7 +876,7 @@ def simulate(
         for _attempt in range(30):
             try:
                 res = solver.step(state, dt)
-            except SolverError as exc:
+            except (SolverError, LinearSolveError, MeshError) as exc:
                 mesh_error = f"solver: {exc}"
                 dt *= 0.25
                 continue

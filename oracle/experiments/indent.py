@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from .. import __version__
 from ..geometry import FlatPunch, Plane
@@ -171,8 +172,8 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
         out.stiffness = float(np.polyfit(depth[win], F[win], 1)[0])
     # hysteresis: ∮ F dΔ = ∫_load F dΔ − ∫_unload F dΔ (both over increasing Δ)
     unload = t >= t_turn * (1 - 1e-12)
-    w_load = np.trapezoid(F[load], depth[load])
-    w_unload = -np.trapezoid(F[unload], depth[unload])
+    w_load = trapezoid(F[load], depth[load])
+    w_unload = -trapezoid(F[unload], depth[unload])
     out.hysteresis = float(w_load - w_unload)
     out.peak_force = float(F.max())
     if "max" in shapes:
