@@ -115,3 +115,19 @@ def test_maxwell_transit_tends_to_newtonian_and_softens_with_G(coarse_run, maxwe
         assert r.volume_drift < 2e-3
     assert maxwell_runs[1e4].T_star == pytest.approx(coarse_run.T_star, rel=0.05)
     assert maxwell_runs[8.0].T_star < maxwell_runs[20.0].T_star < maxwell_runs[1e4].T_star
+
+
+def test_soft_cell_snaps_through_under_a_sudden_load_and_not_under_a_ramp():
+    """G* = 2 at R* = 0.75, a* = 10: with ΔP ramped over t* = 2 the cell passes once the
+    load is large enough (T* of order 1); under the sudden full load its elastic
+    deformation alone lets it through at once."""
+    g = TransitGroups(0.75, 10.0, 0.28, G_star=2.0)
+    ramped = run_transit(g, "coarse", load_ramp=2.0)
+    assert ramped.status == "passed", ramped.reason
+    assert 0.5 < ramped.T_star < 2.0
+    # under the sudden full load it passes at once (default resolution) or, at coarse
+    # resolution, the step collapses: either way no finite viscous transit time
+    sudden = run_transit(g, "coarse")
+    assert sudden.status == "failed" or sudden.T_star < 1e-3
+    with pytest.raises(ParameterError):
+        run_transit(g, "coarse", load_ramp=-1.0)

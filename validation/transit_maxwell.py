@@ -44,10 +44,13 @@ NOTES = [
     "Notes (measured, oracle 0.2.0):",
     "- \"snap\": the cell passed within T* < 1e-4. The load ΔP is applied at first contact; a soft cell "
     "(G* ≤ 4) then deforms elastically by O(R_cell/G*) at once, and where that alone is enough to pass (a* ≥ 10) "
-    "the transit takes no viscous time. That is the likely reading (the Maxwell model's answer to a suddenly "
-    "applied load), not yet verified: the check is to ramp the load up over a time ≫ λ and see T* become finite. "
-    "Until then treat these entries as unverified; a load that builds up as the cell enters (viscous plasma) "
-    "would give a finite T*.",
+    "the transit takes no viscous time: the Maxwell model's answer to a suddenly applied load. Checked at "
+    "coarse resolution with the load ramped up over t* = 2 (`run_transit(..., load_ramp=2.0)`): at R* = 0.75, "
+    "a* = 10 the cell then passes at T* = 1.02 (G* = 2) and 1.23 (G* = 4), i.e. once the load has reached 51 % "
+    "and 62 % of ΔP, where the full load passes it at once. A load that builds up as the cell enters (viscous "
+    "plasma) is the physical case; these entries depend on the loading history. The sudden full load on "
+    "a soft cell is also numerically fragile: at coarse resolution the same G* = 2 case fails (time step "
+    "collapse) instead of snapping through.",
     "- \"failed\" (R* = 0.75, a* = 2.19, G* = 2): the time step collapsed; near the elastic limit the explicit "
     "convected part of the stress update lets the velocity grow without bound (recorded with its reason).",
     "- The Maxwell path moves the mesh with the material and the Newtonian path moves surface nodes normally; "

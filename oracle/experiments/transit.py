@@ -37,7 +37,7 @@ from ..geometry import Constriction
 from ..materials import ConstantTension, Maxwell, Newtonian
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, simulate
-from ..units import TransitGroups, TransitSI, si_to_transit, transit_to_si
+from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
 
 
 @dataclass
@@ -80,12 +80,14 @@ class TransitResult:
 
 
 class TransitPressure:
-    """ΔP upstream of the contact ring, 0 downstream, linear in arc length across it."""
+    """ΔP upstream of the contact ring, 0 downstream, linear in arc length across it;
+    optionally ramped up linearly from 0 over the time ``ramp`` (scaled units)."""
 
-    def __init__(self, delta_P: float, body: Constriction, touch_tol: float):
+    def __init__(self, delta_P: float, body: Constriction, touch_tol: float, ramp: float = 0.0):
         self.delta_P = delta_P
         self.body = body
         self.touch_tol = touch_tol
+        self.ramp = ramp
 
     def __call__(self, x, info: StepInfo):
         curve = info.curve
@@ -112,7 +114,8 @@ class TransitPressure:
             frac = np.clip((s_q - s0) / (s1 - s0), 0.0, 1.0)
         else:
             frac = (s_q > s0).astype(float)
-        return self.delta_P * (1.0 - frac)
+        scale = min(1.0, info.t / self.ramp) if self.ramp > 0 else 1.0
+        return scale * self.delta_P * (1.0 - frac)
 
 
 def _touch(state, body: Constriction):
@@ -151,8 +154,12 @@ def run_transit(
     on_step=None,
     cfl_boost: float = 3.0,
     boost_onset: float = 4.0,
+    load_ramp: float = 0.0,
 ) -> TransitResult:
-    """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups."""
+    """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups.
+    ``load_ramp`` (in T* units, default 0 = the paper's sudden load at first contact)
+    raises ΔP linearly from 0; it matters for soft Maxwell cells (G* ≲ 4), which pass at
+    once under a sudden full load (docs/validation/transit_maxwell.md)."""
     t_wall = time.perf_counter()
     if isinstance(params, TransitGroups):
         params = transit_to_si(params)
@@ -162,7 +169,9 @@ def run_transit(
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
     body = Constriction(params.R_min, params.a, params.R_capillary).scaled(L)
     tension = ConstantTension(params.gamma).scaled(S, L)
-    load = TransitPressure(1.0, body, touch_tol=1e-9)
+    if not (math.isfinite(load_ramp) and load_ramp >= 0):
+        raise ParameterError(f"load_ramp must be a non-negative finite number, got {load_ramp!r}")
+    load = TransitPressure(1.0, body, touch_tol=1e-9, ramp=load_ramp)
     # scaled units: stress ΔP, time μ/ΔP, so μ = 1 and G = G* (Newtonian: G* = inf)
     material = Newtonian(1.0) if math.isinf(params.G) else Maxwell(1.0, params.G / S)
     solver = CellSolver(material, tension, bodies=[body], load=load, resolution=res)
