@@ -5,7 +5,9 @@
     transit oracle taper --alpha-deg 3 --Gamma-star 0.015 [--json]
     transit oracle relax --mode 2 --amplitude 0.01 [--json]
     transit oracle static [--json]
+    transit sample --design sobol --n 300 --store runs.h5 [--workers 2 | --scheduler ADDR]
     transit store info FILE
+    transit store export FILE --csv out.csv
 
 Bad input prints one line ``transit: error: ...`` on stderr and exits with status 2;
 nothing is written to any store.
@@ -159,6 +161,71 @@ def cmd_taper(args) -> int:
     return 0 if res.status != "failed" else 1
 
 
+def cmd_sample(args) -> int:
+    from .campaign import TRANSIT_BOX, CampaignError, box_design, csv_design, run_campaign
+
+    try:
+        if args.design == "csv":
+            if not args.points:
+                raise CLIError("--design csv needs --points FILE")
+            points = csv_design(args.points)
+        else:
+            if args.n is None:
+                raise CLIError(f"--design {args.design} needs --n")
+            box = dict(TRANSIT_BOX)
+            for spec in args.box or []:
+                try:
+                    name, rng = spec.split("=")
+                    lo, hi = (float(v) for v in rng.split(":"))
+                except ValueError:
+                    raise CLIError(f"bad --box {spec!r} (use name=lo:hi)") from None
+                if name not in box:
+                    raise CLIError(f"unknown --box variable {name!r} (choose {', '.join(box)})")
+                box[name] = (lo, hi)
+            points = box_design(args.n, args.design, box, seed=args.seed)
+        summary = run_campaign(points, args.store, resolution=args.resolution, workers=args.workers,
+                               scheduler=args.scheduler, progress=not args.json)
+    except CampaignError as exc:
+        raise CLIError(str(exc)) from None
+    s = summary.as_dict()
+    s["store"] = args.store
+    _emit(s, args.json, [
+        f"{args.store}: {s['run']} run ({', '.join(f'{k} {v}' for k, v in sorted(s['by_status'].items())) or 'none'}), "
+        f"{s['skipped']} already stored, {s['total']} in the design, {s['wall_s']:.0f} s"
+        + ("  (interrupted: rerun the same command to resume)" if s["interrupted"] else ""),
+    ])
+    return 130 if s["interrupted"] else 0
+
+
+def cmd_store_export(args) -> int:
+    from .store import SampleStore
+
+    with SampleStore(args.file, mode="r") as st:
+        tab = st.table(experiment=args.experiment)
+    cols = list(tab)
+    n = len(next(iter(tab.values()))) if tab else 0
+    out = open(args.csv, "w", newline="") if args.csv != "-" else sys.stdout
+    try:
+        import csv
+
+        w = csv.writer(out)
+        w.writerow(cols)
+        def cell(v):
+            if isinstance(v, (str, np.str_)):
+                return str(v)
+            v = float(v)
+            return "" if math.isnan(v) else repr(v)
+
+        for i in range(n):
+            w.writerow([cell(tab[c][i]) for c in cols])
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if args.csv != "-":
+        sys.stderr.write(f"{n} runs, {len(cols)} columns -> {args.csv}\n")
+    return 0
+
+
 def cmd_store_info(args) -> int:
     from .store import SampleStore
 
@@ -196,7 +263,7 @@ def _check_store_writable(path: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="transit", description="Neutrophil transit toolkit (after Bathe et al. 2002).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="group", metavar="{oracle,store}")
+    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store}")
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
@@ -249,13 +316,32 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ps.set_defaults(func=cmd_static)
 
+    psa = sub.add_parser("sample", help="run a design of transit cases into an HDF5 store (resumable)")
+    psa.add_argument("--design", choices=["sobol", "lhs", "csv"], default="sobol")
+    psa.add_argument("--n", type=int, help="number of design points (sobol, lhs)")
+    psa.add_argument("--seed", type=int, default=0, help="design seed")
+    psa.add_argument("--points", help="CSV of points (R_star, a_star, gamma_star[, inv_G_star | G_star])")
+    psa.add_argument("--box", action="append", metavar="NAME=LO:HI",
+                     help="override a box range: inv_G_star, R_star, log_a_star, gamma_star")
+    psa.add_argument("--store", required=True, help="HDF5 sample store (created if missing)")
+    psa.add_argument("--workers", type=int, default=1, help="local worker processes")
+    psa.add_argument("--scheduler", help="Dask distributed scheduler address (instead of local workers)")
+    psa.add_argument("--resolution", default="default", help="coarse | default | fine")
+    psa.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    psa.set_defaults(func=cmd_sample)
+
     pst = sub.add_parser("store", help="inspect HDF5 sample stores")
-    sst = pst.add_subparsers(dest="store_cmd", metavar="{info}")
+    sst = pst.add_subparsers(dest="store_cmd", metavar="{info,export}")
     sst.required = True
     pi = sst.add_parser("info", help="count the runs in a store")
     pi.add_argument("file")
     pi.add_argument("--json", action="store_true")
     pi.set_defaults(func=cmd_store_info)
+    pe = sst.add_parser("export", help="write the runs' inputs, outputs and status as CSV")
+    pe.add_argument("file")
+    pe.add_argument("--csv", required=True, help="output CSV path ('-' for stdout)")
+    pe.add_argument("--experiment", help="only this experiment")
+    pe.set_defaults(func=cmd_store_export)
     return p
 
 

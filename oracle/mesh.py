@@ -347,7 +347,9 @@ def _gmsh():
     import gmsh
 
     if not _GMSH_READY:
-        gmsh.initialize(readConfigFiles=False)
+        # not interruptible: gmsh would install a SIGINT handler, which only the main
+        # thread may do (Dask runs jobs in worker threads)
+        gmsh.initialize(readConfigFiles=False, interruptible=False)
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.option.setNumber("General.Verbosity", 0)
         _GMSH_READY = True

@@ -663,7 +663,7 @@ class SampleStore:
     def table(self, experiment=None) -> dict[str, np.ndarray]:
         """Column arrays over runs (append order), histories excluded.
 
-        Columns: ``key``, ``experiment``, ``status`` (str arrays), ``wall_s``,
+        Columns: ``key``, ``experiment``, ``status``, ``reason`` (str arrays), ``wall_s``,
         ``seed`` and one float column per input (``in.<name>``) and output
         (``out.<name>``) name seen in any selected run, NaN where absent.
         """
@@ -677,6 +677,7 @@ class SampleStore:
                         _as_str(a["experiment"]),
                         _as_str(a["status"]),
                         float(a["wall_s"]),
+                        _as_str(a["reason"]),
                         int(a["seed"]),
                         {k: float(v) for k, v in g["inputs"].attrs.items()},
                         {k: float(v) for k, v in g["outputs"].attrs.items()},
@@ -684,19 +685,20 @@ class SampleStore:
                 )
             except Exception as exc:
                 raise StoreError(f"{self.path}: cannot read run {key} ({_one_line(exc)})") from None
-        in_names = sorted({n for r in rows for n in r[5]})
-        out_names = sorted({n for r in rows for n in r[6]})
+        in_names = sorted({n for r in rows for n in r[6]})
+        out_names = sorted({n for r in rows for n in r[7]})
         cols: dict[str, np.ndarray] = {
             "key": np.array([r[0] for r in rows], dtype=str),
             "experiment": np.array([r[1] for r in rows], dtype=str),
             "status": np.array([r[2] for r in rows], dtype=str),
+            "reason": np.array([r[4] for r in rows], dtype=str),
             "wall_s": np.array([r[3] for r in rows], dtype=np.float64),
-            "seed": np.array([r[4] for r in rows], dtype=np.int64),
+            "seed": np.array([r[5] for r in rows], dtype=np.int64),
         }
         for n in in_names:
-            cols[f"in.{n}"] = np.array([r[5].get(n, np.nan) for r in rows], dtype=np.float64)
+            cols[f"in.{n}"] = np.array([r[6].get(n, np.nan) for r in rows], dtype=np.float64)
         for n in out_names:
-            cols[f"out.{n}"] = np.array([r[6].get(n, np.nan) for r in rows], dtype=np.float64)
+            cols[f"out.{n}"] = np.array([r[7].get(n, np.nan) for r in rows], dtype=np.float64)
         return cols
 
 

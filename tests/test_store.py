@@ -514,7 +514,7 @@ def test_table(tmp_path):
     keys = _mixed_store(path)
     with SampleStore(path) as store:
         t = store.table()
-        assert set(t) == {"key", "experiment", "status", "wall_s", "seed", "in.R_cell", "in.mu",
+        assert set(t) == {"key", "experiment", "status", "reason", "wall_s", "seed", "in.R_cell", "in.mu",
                           "in.k", "in.depth", "out.T", "out.tau"}
         assert all(len(c) == 4 for c in t.values())
         assert list(t["key"]) == keys
@@ -526,11 +526,11 @@ def test_table(tmp_path):
         assert t["in.mu"].dtype == np.float64
 
         tt = store.table(experiment="transit")
-        assert set(tt) == {"key", "experiment", "status", "wall_s", "seed", "in.R_cell", "in.mu", "out.T"}
+        assert set(tt) == {"key", "experiment", "status", "reason", "wall_s", "seed", "in.R_cell", "in.mu", "out.T"}
         assert list(tt["key"]) == keys[:2]
 
         empty = store.table(experiment="static")
-        assert set(empty) == {"key", "experiment", "status", "wall_s", "seed"}
+        assert set(empty) == {"key", "experiment", "status", "reason", "wall_s", "seed"}
         assert all(len(c) == 0 for c in empty.values())
 
 

@@ -291,18 +291,25 @@ def _failed(params, groups, res, t_wall, reason):
     )
 
 
+def transit_inputs(groups: TransitGroups, params: TransitSI | None = None) -> dict:
+    """The store inputs of a transit run: the dimensionless groups and their SI
+    realisation (``transit_to_si`` defaults unless ``params`` is given). A campaign keys
+    a run by these before running it."""
+    p = transit_to_si(groups) if params is None else params
+    inputs = dict(R_star=groups.R_star, a_star=groups.a_star, gamma_star=groups.gamma_star,
+                  inv_G_star=0.0 if math.isinf(groups.G_star) else 1.0 / groups.G_star)
+    inputs.update({f"si_{k}": float(v) for k, v in p.__dict__.items() if math.isfinite(v)})
+    return inputs
+
+
 def transit_record(result: TransitResult):
     """The store record of a transit run (inputs: the dimensionless groups and the SI
     realisation; outputs: T*, T, steps, volume drift; histories in SI)."""
     from ..store import RunRecord
 
-    g = result.groups
-    inputs = dict(R_star=g.R_star, a_star=g.a_star, gamma_star=g.gamma_star,
-                  inv_G_star=0.0 if math.isinf(g.G_star) else 1.0 / g.G_star)
-    inputs.update({f"si_{k}": float(v) for k, v in result.params.__dict__.items() if math.isfinite(v)})
     return RunRecord(
         experiment="transit",
-        inputs=inputs,
+        inputs=transit_inputs(result.groups, result.params),
         outputs=dict(T_star=result.T_star, T_s=result.T, steps=float(result.steps),
                      volume_drift=result.volume_drift, fold_repairs=float(result.fold_repairs)),
         histories={k: np.asarray(v, dtype=float) for k, v in result.histories.items()},

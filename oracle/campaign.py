@@ -1,0 +1,337 @@
+"""Sampling campaigns: a design of FE cases run in parallel into one HDF5 store.
+
+* Designs: scrambled Sobol or Latin hypercube over a box of the transit inputs
+  (1/G*, R*, log a*, γ*), or points from a CSV file (columns R_star, a_star, gamma_star
+  and optionally inv_G_star or G_star).
+* Executors: local worker processes (``workers``), or a Dask distributed scheduler
+  (``scheduler`` address, or a ``distributed.Client``).
+* Resume: every run is keyed by its inputs, the oracle settings and the oracle version
+  (``oracle.store.compute_key``); finished keys already in the store are skipped, so a
+  campaign restarted after a crash or kill -9 only loses the runs that were in flight.
+* One writer: the driver holds an exclusive lock on ``<store>.lock`` for the whole
+  campaign (a second campaign on the same store is refused with a clear message) and
+  opens the store only for each append (atomic, see ``oracle.store``), so readers can
+  open it between appends.
+* A run that raises is recorded as ``failed`` with the exception as its reason, never
+  dropped.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .store import RunRecord, SampleStore, StoreError, compute_key
+from .units import ParameterError, TransitGroups
+
+# default box of the shipped transit data sets (issue: sampling campaigns)
+TRANSIT_BOX = {
+    "inv_G_star": (0.0, 0.5),
+    "R_star": (0.5, 0.8),
+    "log_a_star": (math.log(1.0), math.log(50.0)),
+    "gamma_star": (0.05, 0.7),
+}
+
+
+class CampaignError(Exception):
+    """A campaign cannot start (bad design, store in use, ...)."""
+
+
+# --------------------------------------------------------------------------- designs
+
+
+def box_design(n: int, kind: str = "sobol", box: dict | None = None, seed: int = 0) -> list[dict]:
+    """n points of a scrambled Sobol or Latin-hypercube design over ``box`` (name ->
+    (lo, hi)); names starting with ``log_`` are sampled in log and returned without the
+    prefix, exponentiated."""
+    from scipy.stats import qmc
+
+    box = dict(TRANSIT_BOX if box is None else box)
+    if not (isinstance(n, int) and n > 0):
+        raise CampaignError(f"design size must be a positive integer, got {n!r}")
+    for name, (lo, hi) in box.items():
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise CampaignError(f"bad range for {name}: ({lo}, {hi})")
+    d = len(box)
+    if kind == "sobol":
+        sampler = qmc.Sobol(d, scramble=True, seed=seed)
+        m = int(math.ceil(math.log2(n)))
+        u = sampler.random_base2(m)[:n]
+    elif kind == "lhs":
+        u = qmc.LatinHypercube(d, seed=seed).random(n)
+    else:
+        raise CampaignError(f"unknown design {kind!r} (choose sobol or lhs)")
+    lo = np.array([v[0] for v in box.values()])
+    hi = np.array([v[1] for v in box.values()])
+    x = lo + u * (hi - lo)
+    out = []
+    for row in x:
+        p = {}
+        for name, v in zip(box, row):
+            if name.startswith("log_"):
+                p[name[4:]] = float(math.exp(v))
+            else:
+                p[name] = float(v)
+        out.append(p)
+    return out
+
+
+def csv_design(path: str) -> list[dict]:
+    """Points from a CSV file with a header row (R_star, a_star, gamma_star and
+    optionally inv_G_star or G_star)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise CampaignError(f"{path}: cannot read design ({exc.strerror or exc})") from None
+    need = {"R_star", "a_star", "gamma_star"}
+    if not rows or not need <= set(rows[0]):
+        raise CampaignError(f"{path}: needs columns {sorted(need)} (and optionally inv_G_star or G_star)")
+    out = []
+    for i, r in enumerate(rows, start=2):
+        try:
+            p = {k: float(r[k]) for k in need}
+            if r.get("inv_G_star") not in (None, ""):
+                p["inv_G_star"] = float(r["inv_G_star"])
+            elif r.get("G_star") not in (None, ""):
+                p["inv_G_star"] = 1.0 / float(r["G_star"])
+            else:
+                p["inv_G_star"] = 0.0
+        except (ValueError, ZeroDivisionError):
+            raise CampaignError(f"{path}:{i}: not a number in {dict(r)}") from None
+        out.append(p)
+    return out
+
+
+def transit_groups(point: dict) -> TransitGroups:
+    inv = point.get("inv_G_star", 0.0)
+    if not (math.isfinite(inv) and inv >= 0):
+        raise ParameterError(f"1/G* must be >= 0, got {inv!r}")
+    G = math.inf if inv == 0 else 1.0 / inv
+    return TransitGroups(point["R_star"], point["a_star"], point["gamma_star"], G_star=G)
+
+
+# --------------------------------------------------------------------------- jobs
+
+
+@dataclass(frozen=True)
+class Job:
+    experiment: str
+    point: dict
+    resolution: str
+    key: str = ""
+
+
+def _transit_job(point: dict, resolution: str) -> Job:
+    from .experiments.transit import transit_inputs
+    from .solver import Resolution
+
+    groups = transit_groups(point)  # validates
+    res = Resolution.named(resolution)
+    probe = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
+                      status="failed", reason="probe", oracle_version=__version__, settings=res.as_dict(),
+                      wall_s=0.0)
+    return Job("transit", dict(point), resolution, compute_key(probe))
+
+
+def run_job(job: Job) -> RunRecord:
+    """Run one job in a worker; an exception becomes a ``failed`` record with its reason."""
+    t0 = time.perf_counter()
+    if job.experiment != "transit":
+        raise CampaignError(f"unknown experiment {job.experiment!r}")
+    from .experiments.transit import run_transit, transit_inputs, transit_record
+    from .solver import Resolution
+
+    groups = transit_groups(job.point)
+    try:
+        rec = transit_record(run_transit(groups, job.resolution))
+    except Exception as exc:  # never drop a run: record why it failed
+        rec = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
+                        status="failed", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                        oracle_version=__version__, settings=Resolution.named(job.resolution).as_dict(),
+                        wall_s=time.perf_counter() - t0)
+    return rec
+
+
+# --------------------------------------------------------------------------- driver
+
+
+class _WriterLock:
+    """Exclusive advisory lock on <store>.lock for the duration of a campaign."""
+
+    def __init__(self, store_path: str):
+        self.path = os.fspath(store_path) + ".lock"
+        self._fh = None
+
+    def __enter__(self):
+        import fcntl
+
+        self._fh = open(self.path, "a+")
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._fh.seek(0)
+            who = self._fh.read().strip() or "another process"
+            self._fh.close()
+            raise CampaignError(f"{self.path[:-5]}: another campaign is writing to this store ({who}); "
+                                "only one writer at a time") from None
+        self._fh.seek(0)
+        self._fh.truncate()
+        self._fh.write(f"pid {os.getpid()}")
+        self._fh.flush()
+        return self
+
+    def __exit__(self, *exc):
+        import fcntl
+
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_UN)
+        finally:
+            self._fh.close()
+            try:
+                os.remove(self.path)
+            except OSError:
+                pass
+
+
+@dataclass
+class CampaignSummary:
+    total: int = 0
+    skipped: int = 0
+    run: int = 0
+    by_status: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    interrupted: bool = False
+
+    def as_dict(self) -> dict:
+        return dict(total=self.total, skipped=self.skipped, run=self.run, by_status=dict(self.by_status),
+                    wall_s=self.wall_s, interrupted=self.interrupted)
+
+
+class _Progress:
+    def __init__(self, n: int, stream=None):
+        self.n, self.k, self.t0 = n, 0, time.perf_counter()
+        self.stream = stream if stream is not None else sys.stderr
+        self.counts: dict[str, int] = {}
+
+    def update(self, status: str):
+        self.k += 1
+        self.counts[status] = self.counts.get(status, 0) + 1
+        el = time.perf_counter() - self.t0
+        eta = el / self.k * (self.n - self.k)
+        width = 24
+        filled = int(width * self.k / max(self.n, 1))
+        c = " ".join(f"{s} {v}" for s, v in sorted(self.counts.items()))
+        end = "\r" if getattr(self.stream, "isatty", lambda: False)() and self.k < self.n else "\n"
+        self.stream.write(f"[{'#' * filled}{'.' * (width - filled)}] {self.k}/{self.n}  {c}  "
+                          f"elapsed {el:.0f} s  ETA {eta:.0f} s{end}")
+        self.stream.flush()
+
+
+def _append(store_path: str, rec: RunRecord, retries: int = 100) -> None:
+    """Append one record, retrying briefly if a reader holds the file at that moment."""
+    for i in range(retries):
+        try:
+            with SampleStore(store_path, "a") as st:
+                if compute_key(rec) not in st:
+                    st.append(rec)
+            return
+        except StoreError as exc:
+            if "lock" not in str(exc).lower() or i == retries - 1:
+                raise
+            time.sleep(0.1)
+
+
+def run_campaign(points: list[dict], store: str, resolution: str = "default", workers: int = 1,
+                 scheduler=None, progress: bool = True, experiment: str = "transit") -> CampaignSummary:
+    """Run every point not yet in ``store``; returns the summary. ``scheduler``: a Dask
+    scheduler address or a ``distributed.Client`` (then ``workers`` is ignored)."""
+    if experiment != "transit":
+        raise CampaignError(f"unknown experiment {experiment!r} (the indentation campaigns need FE oracle II)")
+    if not (isinstance(workers, int) and workers >= 1):
+        raise CampaignError(f"workers must be a positive integer, got {workers!r}")
+    try:
+        jobs = [_transit_job(p, resolution) for p in points]  # validate everything first
+    except (ParameterError, ValueError, KeyError) as exc:
+        raise CampaignError(f"bad design point: {exc}") from None
+    summary = CampaignSummary(total=len(jobs))
+    t0 = time.perf_counter()
+    with _WriterLock(store):
+        done = set()
+        if os.path.exists(store):
+            with SampleStore(store, "r") as st:
+                done = set(st.keys())
+        else:
+            with SampleStore(store, "a"):
+                pass
+        seen = set()
+        todo = []
+        for j in jobs:
+            if j.key in done or j.key in seen:
+                summary.skipped += 1
+            else:
+                seen.add(j.key)
+                todo.append(j)
+        bar = _Progress(len(todo)) if progress and todo else None
+
+        def finished(rec):
+            _append(store, rec)
+            summary.run += 1
+            summary.by_status[rec.status] = summary.by_status.get(rec.status, 0) + 1
+            if bar:
+                bar.update(rec.status)
+
+        try:
+            if not todo:
+                pass
+            elif scheduler is not None:
+                _run_dask(todo, scheduler, finished)
+            elif workers == 1:
+                for j in todo:
+                    finished(run_job(j))
+            else:
+                _run_local(todo, workers, finished)
+        except KeyboardInterrupt:
+            summary.interrupted = True
+    summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+def _run_local(todo, workers, finished):
+    from multiprocessing import get_context
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    pool = get_context("spawn").Pool(workers)
+    try:
+        for rec in pool.imap_unordered(run_job, todo):
+            finished(rec)
+        pool.close()
+    except BaseException:
+        pool.terminate()  # workers in flight are lost; everything finished is stored
+        raise
+    finally:
+        pool.join()
+
+
+def _run_dask(todo, scheduler, finished):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover
+        raise CampaignError("the Dask executor needs 'distributed' (pip install -e '.[cluster]')") from None
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    try:
+        futures = [client.submit(run_job, j, key=f"transit-{j.key}", pure=False) for j in todo]
+        for fut in as_completed(futures):
+            finished(fut.result())
+    finally:
+        if own:
+            client.close()
