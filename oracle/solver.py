@@ -67,6 +67,7 @@ class Resolution:
     min_quality: float = 0.3  # remesh when a moved triangle's radius ratio drops below this
     spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
     spline_tol: float = 0.02  # ... when they are more than about this many chords off it
+    convect: str = "post"  # Maxwell convected stress: F of this step after the solve ("post") or the last one ("lagged")
 
     @classmethod
     def named(cls, name: str) -> "Resolution":
@@ -95,6 +96,7 @@ class Resolution:
             min_quality=self.min_quality,
             spline_mids=self.spline_mids,
             spline_tol=self.spline_tol,
+            convect=self.convect,
         )
 
     def as_dict(self) -> dict:
@@ -347,8 +349,10 @@ class CellSolver:
         tau_hat = None
         if history and state.tau is not None:
             # the old stress convected by the step: F predicted from the last velocity gradient
-            F_step = step_deformation(state.grad, dt) if state.grad is not None else None
-            tau_hat = push_forward(state.tau, F_step) if F_step is not None else state.tau
+            if self.res.convect == "lagged" and state.grad is not None:
+                tau_hat = push_forward(state.tau, step_deformation(state.grad, dt))
+            else:
+                tau_hat = state.tau
         pre = self.material.prestress(tau_hat, dt) if tau_hat is not None else None
         asm = self._assemble(state.mesh, dt, state.t, state.contact, prestress=pre)
         th = asm["space"]
@@ -450,6 +454,9 @@ class CellSolver:
             ], axis=-1)
             if tau_hat is None:
                 tau_hat = np.zeros(grad.shape[:-1] + (4,))
+            elif self.res.convect == "post":
+                # convect with the step's own deformation, after the solve
+                tau_hat = push_forward(state.tau, step_deformation(grad, dt))
             tau_new = self.material.stress(grad, tau_hat, dt)
         return StepResult(
             tau=tau_new,

@@ -124,7 +124,7 @@ def main():
     L += ["", "The error is first order in dt (backward Euler). At dt = λ/100 the loading, unloading and limit "
           "checks are within 0.8%, but relaxation over 3λ is off by 1.3%: the per-step error compounds as "
           "n (dt/λ)²/2 over n steps. At dt = λ/1000 every check is within 0.13%. The FE solver runs the same update "
-          "at every quadrature point (F predicted from the previous step's velocity gradient); backward Euler is "
+          "at every quadrature point (the old stress convected with the step's own F after the solve); backward Euler is "
           "L-stable, so dt is not bounded by λ there, and the FE time error is measured by halving dt."]
     (OUT / "maxwell_homogeneous.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))

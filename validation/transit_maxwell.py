@@ -51,8 +51,10 @@ NOTES = [
     "plasma) is the physical case; these entries depend on the loading history. The sudden full load on "
     "a soft cell is also numerically fragile: at coarse resolution the same G* = 2 case fails (time step "
     "collapse) instead of snapping through.",
-    "- \"failed\" (R* = 0.75, a* = 2.19, G* = 2): the time step collapsed; near the elastic limit the explicit "
-    "convected part of the stress update lets the velocity grow without bound (recorded with its reason).",
+    "- Convection of the stress: the table uses the split update (stress convected with the step's own F after "
+    "the solve, `Resolution.convect = \"post\"`). With F predicted from the previous step inside the solve "
+    "(\"lagged\") R* = 0.75, a* = 2.19, G* = 2 failed (time step collapse: the velocity grew without bound near "
+    "the elastic limit); at G* = 8 the two schemes differ by 0.5–0.8 % in T*.",
     "- The Maxwell path moves the mesh with the material and the Newtonian path moves surface nodes normally; "
     "at G* = 1e4 (λ* = 1e-4) the two differ: R* = 0.75, a* = 44.2 gives T* = 0.2786 against the Newtonian "
     "0.2921 (−4.6 %), coarse R* = 0.75, a* = 2.19 gives 1.319 against 1.366 (−3.5 %). The Newtonian path "
