@@ -115,3 +115,12 @@ def test_taper_bad_input(args):
     code, out, err = run_cli("oracle", "taper", *args)
     assert code == 2 and out == ""
     assert err.strip().startswith("transit: error:")
+
+
+def test_indent_protocol_default_window_follows_the_depth():
+    from oracle.experiments.indent import IndentProtocol
+
+    p = IndentProtocol(185.0, 30.8, 31e-6, depth=0.5e-6)
+    p.validate()
+    assert p.window == (0.0, 0.5e-6)
+    assert IndentProtocol(185.0, 30.8, 31e-6, fit_window=(0.2e-6, 1.0e-6)).window == (0.2e-6, 1.0e-6)

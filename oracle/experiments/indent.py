@@ -22,6 +22,7 @@ indentation and at return.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -49,7 +50,7 @@ class IndentProtocol:
     corner_radius: float = 0.15e-6
     speed: float = 5.1e-6  # m/s
     depth: float = 1.5e-6  # m
-    fit_window: tuple = (0.0, 1.5e-6)  # depth range of the stiffness fit (m): the loading stroke
+    fit_window: tuple | None = None  # depth range of the stiffness fit (m); None: the whole stroke
 
     def validate(self):
         for name in ("G", "mu", "R_cell", "indenter_radius", "corner_radius", "speed", "depth"):
@@ -62,9 +63,13 @@ class IndentProtocol:
             raise ParameterError("need corner radius < indenter radius < R_cell")
         if not self.depth < self.R_cell:
             raise ParameterError("depth must be below R_cell")
-        lo, hi = self.fit_window
-        if not (0 <= lo < hi <= self.depth):
+        lo, hi = self.window
+        if not (0 <= lo < hi <= self.depth * (1 + 1e-12)):
             raise ParameterError("fit window must lie within [0, depth]")
+
+    @property
+    def window(self) -> tuple:
+        return (0.0, self.depth) if self.fit_window is None else tuple(self.fit_window)
 
     @property
     def t_turn(self) -> float:
@@ -100,7 +105,7 @@ class IndentResult:
             experiment="indent", G_Pa=p.G, mu_Pa_s=p.mu, gamma_pN_per_um=p.gamma * 1e6,
             stiffness_nN_per_um=self.stiffness * 1e3, hysteresis=self.hysteresis * 1e15,
             hysteresis_units="nN um", peak_force_nN=self.peak_force * 1e9,
-            fit_window_um=[w * 1e6 for w in p.fit_window], status=self.status, reason=self.reason,
+            fit_window_um=[w * 1e6 for w in p.window], status=self.status, reason=self.reason,
             steps=self.steps, wall_s=self.wall_s, volume_drift=self.volume_drift,
             t=self.t.tolist(), depth=(self.depth * 1e6).tolist(), force_nN=(self.force * 1e9).tolist(),
             resolution=self.resolution.get("name", ""), oracle_version=self.oracle_version,
@@ -129,6 +134,12 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
     material = Maxwell(1.0, 1.0)
     tension = ConstantTension(protocol.gamma).scaled(S, L)
+    # the vanishing drag must stay negligible against the cell's own stiffness over a
+    # step, μ_eff = μ dt/(λ + dt), not against μ: for a nearly elastic cell (λ ≫ dt) a drag
+    # of 1e-6 μ dissipated a quarter of the indentation work (docs/validation/indent_energy.md)
+    dt_step = (protocol.t_turn / tau) / steps_per_stroke  # scaled, λ = 1
+    res = copy.copy(res)
+    res.drag = res.drag * dt_step / (1.0 + dt_step)
     solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau
@@ -166,8 +177,8 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
         out.wall_s = time.perf_counter() - t_wall
         return out
     load = t <= t_turn * (1 + 1e-12)
-    lo, hi = protocol.fit_window
-    win = load & (depth >= lo) & (depth <= hi)
+    lo, hi = protocol.window
+    win = load & (depth >= lo - 1e-15) & (depth <= hi * (1 + 1e-12))
     if win.sum() >= 3:
         out.stiffness = float(np.polyfit(depth[win], F[win], 1)[0])
     # hysteresis: ∮ F dΔ = ∫_load F dΔ − ∫_unload F dΔ (both over increasing Δ)
