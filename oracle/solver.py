@@ -31,6 +31,8 @@ docs/oracle.md.
 from __future__ import annotations
 
 import math
+import os
+import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -792,6 +794,12 @@ def _solve_lcp(S: np.ndarray, b: np.ndarray) -> np.ndarray:
     return lam
 
 
+# per-run wall-clock budget of simulate() (seconds); a run that exceeds it is recorded as
+# failed with that reason instead of running on. Override per call, or set
+# ORACLE_WALL_BUDGET in the environment (campaigns on slow machines).
+DEFAULT_WALL_BUDGET = float(os.environ.get("ORACLE_WALL_BUDGET", "3600"))
+
+
 @dataclass
 class Decision:
     done: bool
@@ -852,13 +860,16 @@ def simulate(
     dt0: float,
     dt_max: float = math.inf,
     max_steps: int = 20000,
+    wall_budget: float | None = None,
     on_step: Callable | None = None,
     cfl_factor: Callable | None = None,
     t_stops: tuple = (),
 ):
     """Time-step until ``decide`` says done. Returns (state, log, decision, last result).
     Steps are shortened so as to land exactly on every time in ``t_stops`` (protocol
-    switches such as an indenter reversing).
+    switches such as an indenter reversing). A run longer than ``wall_budget`` seconds
+    (default ``DEFAULT_WALL_BUDGET``, 1 h or $ORACLE_WALL_BUDGET) or ``max_steps`` steps
+    ends as failed with that reason: a run never hangs.
 
     The step is adapted so that no free-surface node moves more than ``cfl`` of its local
     edge length; a step that overshoots by more than 2x is repeated with a smaller dt.
@@ -870,7 +881,12 @@ def simulate(
     cfl = cfl0
     res = None
     prev_speed = 0.0
+    budget = DEFAULT_WALL_BUDGET if wall_budget is None else wall_budget
+    t_start = time.perf_counter()
     for _ in range(max_steps):
+        if time.perf_counter() - t_start > budget:
+            return state, log, Decision(True, "failed", f"wall-clock budget {budget:g} s exceeded at t={state.t:.4g} "
+                                                        f"after {len(log.t) - 1} steps"), res
         new_state = None
         mesh_error = ""
         for ts in sorted(t_stops):

@@ -131,3 +131,11 @@ def test_soft_cell_snaps_through_under_a_sudden_load_and_not_under_a_ramp():
     assert sudden.status == "failed" or sudden.T_star < 1e-3
     with pytest.raises(ParameterError):
         run_transit(g, "coarse", load_ramp=-1.0)
+
+
+def test_wall_clock_budget_fails_the_run_with_its_reason(monkeypatch):
+    import oracle.solver as solver
+
+    monkeypatch.setattr(solver, "DEFAULT_WALL_BUDGET", 0.0)
+    r = run_transit(TransitGroups(REF["R"], REF["a"], REF["g"]), "coarse")
+    assert r.status == "failed" and "wall-clock budget" in r.reason
