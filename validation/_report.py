@@ -9,6 +9,15 @@ from pathlib import Path
 OUT = Path(__file__).resolve().parents[1] / "docs" / "validation"
 
 
+def resolution_args(doc: str | None = None, default: str = "default"):
+    """The ``--resolution`` command line shared by the validation scripts."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc)
+    ap.add_argument("--resolution", default=default, help="coarse | default | fine")
+    return ap.parse_args()
+
+
 def write_outputs(stem: str, data: dict, lines: list[str]) -> None:
     """docs/validation/<stem>.json and .md; the Markdown is also printed."""
     OUT.mkdir(parents=True, exist_ok=True)
