@@ -247,9 +247,8 @@ class TaylorHood:
         import qdldl
 
         if _FORCE_LU:
-            self._eps_data, self._K0, self._eps = data, None, eps
-            self._lu = splu(self._unregularised(), permc_spec="COLAMD", diag_pivot_thresh=0.01,
-                            options=dict(SymmetricMode=True))
+            self._eps_data, self._K0, self._eps, self._lu = data, None, eps, None
+            self._pivoting_lu()
             self.n_factorisations += 1
             return
 
@@ -268,12 +267,26 @@ class TaylorHood:
         self._eps = eps
         self._lu = None
 
+    def unregularised(self, data: np.ndarray, eps: float) -> sparse.csc_matrix:
+        """The step matrix without the −eps pressure regularisation that ``data`` holds."""
+        d = np.zeros(self.nf)
+        d[self.pos[self.nu:]] = eps  # undo the -eps on the pressure diagonal
+        return (self.csc(data) + sparse.diags(d)).tocsc()
+
     def _unregularised(self) -> sparse.csc_matrix:
         if self._K0 is None:
-            d = np.zeros(self.nf)
-            d[self.pos[self.nu:]] = self._eps  # undo the -eps on the pressure diagonal
-            self._K0 = (self.csc(self._eps_data) + sparse.diags(d)).tocsc()
+            self._K0 = self.unregularised(self._eps_data, self._eps)
         return self._K0
+
+    def _pivoting_lu(self):
+        """SuperLU with pivoting of the unregularised matrix (fallback and cross-check)."""
+        if self._lu is None:
+            try:
+                self._lu = splu(self._unregularised(), permc_spec="COLAMD", diag_pivot_thresh=0.01,
+                                options=dict(SymmetricMode=True))
+            except RuntimeError as exc:
+                raise LinearSolveError(f"singular Stokes matrix: {exc}") from None
+        return self._lu
 
     def solve(self, b: np.ndarray, refine: bool = True) -> np.ndarray:
         if _FORCE_LU:
@@ -297,13 +310,7 @@ class TaylorHood:
         if not np.all(np.isfinite(x)) or np.linalg.norm(r) > 1e-6 * scale:
             # a badly conditioned pivot sequence: fall back to pivoting LU
             self.n_fallbacks += 1
-            K0 = self._unregularised()
-            if self._lu is None:
-                try:
-                    self._lu = splu(K0, permc_spec="COLAMD", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
-                except RuntimeError as exc:
-                    raise LinearSolveError(f"singular Stokes matrix: {exc}") from None
-            x = self._lu.solve(b)
+            x = self._pivoting_lu().solve(b)
         return x
 
     def solve_columns(self, B: np.ndarray) -> np.ndarray:

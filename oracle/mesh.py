@@ -298,11 +298,20 @@ class CellMesh:
                 d[comp, free] = lu.solve(-(Kfc @ d[comp, fix]))
         p = self.p + d
         p[:, self.chain] = new_curve.X
+        return self.with_points(p, new_curve.M)
+
+    _TOPOLOGY_CACHE = ("axis", "facets", "facet_of_chain", "space", "ale")
+
+    def with_points(self, p: np.ndarray, mid: np.ndarray) -> "CellMesh":
+        """The same triangulation with new vertex positions ``p`` (axis vertices kept on the
+        axis) and free-surface mid nodes ``mid``; the topology caches (facets, the
+        Taylor–Hood space, the ALE factorisation) carry over, the geometric ones do not."""
+        p = np.array(p, dtype=float)
         p[0, self.axis_vertices] = 0.0
-        out = CellMesh(p=p, t=self.t, chain=self.chain, mid=new_curve.M.copy())
-        for key in ("axis", "facets", "facet_of_chain", "space", "ale"):
-            if key in c:
-                out._cache[key] = c[key]
+        out = CellMesh(p=p, t=self.t, chain=self.chain, mid=np.array(mid, dtype=float))
+        for key in self._TOPOLOGY_CACHE:
+            if key in self._cache:
+                out._cache[key] = self._cache[key]
         return out
 
     def triangle_quality(self) -> np.ndarray:

@@ -341,10 +341,7 @@ class CellSolver:
 
     def matrix(self, asm) -> sparse.csc_matrix:
         """The unregularised free-dof step matrix of an assembly (for tests and checks)."""
-        th = asm["space"]
-        d = np.zeros(th.nf)
-        d[th.pos[th.nu:]] = asm["eps"]
-        return (th.csc(asm["data"]) + sparse.diags(d)).tocsc()
+        return asm["space"].unregularised(asm["data"], asm["eps"])
 
     def step(self, state: CellState, dt: float) -> StepResult:
         history = getattr(self.material, "has_history", False)
@@ -558,9 +555,7 @@ class CellSolver:
             if history:
                 p = state.mesh.p + dt * res.u_vertices
                 p[:, state.mesh.chain] = new_curve.X
-                p[0, state.mesh.axis_vertices] = 0.0
-                moved = CellMesh(p, state.mesh.t, state.mesh.chain, new_curve.M.copy())
-                moved._cache.update({k: v for k, v in state.mesh._cache.items() if k in ("axis", "facets", "facet_of_chain", "space")})
+                moved = state.mesh.with_points(p, new_curve.M)
             else:
                 moved = state.mesh.moved(new_curve)
             if moved.triangle_quality().min() >= self.res.min_quality:
@@ -600,8 +595,7 @@ class CellSolver:
         th_new = self.space(new)
         geo_new = new._cache.get("geo") or th_new.geometry(new.p, new.mid)
         _, _, N, _, _ = reference()
-        xn = th_new.node_coordinates(new.p, new.mid)
-        xq = np.einsum("aie,iq->aeq", xn[:, th_new.enodes], N)  # (2, ne', nq)
+        xq = np.einsum("aie,iq->aeq", geo_new["xn"][:, th_new.enodes], N)  # (2, ne', nq)
         pts = xq.reshape(2, -1)
         lam, tri = _locate(p_old, old.t, pts)
         phi = _p2_basis(lam[1], lam[2])  # (6, m) at the reference coordinates
@@ -653,9 +647,7 @@ class CellSolver:
             mid = mesh.mid.copy()
             mid[:, k] = chord_mid + 0.5 * (mid[:, k] - chord_mid)
             self.n_kink_limits += len(k)
-            new = CellMesh(mesh.p, mesh.t, mesh.chain, mid)
-            new._cache.update({k: v for k, v in mesh._cache.items() if k not in ("curve", "geo")})
-            mesh = new
+            mesh = mesh.with_points(mesh.p, mid)
         return mesh
 
     def _restore_volume(self, curve: ChainCurve, V_target: float, t: float):
