@@ -14,6 +14,7 @@ from oracle.campaign import (TRANSIT_BOX, CampaignError, _WriterLock, box_design
                              transit_groups)
 from oracle.cli import main
 from oracle.store import SampleStore
+from test_cli import assert_cli_error, run_cli
 
 # fast points: large R*, Newtonian and Maxwell, coarse resolution (a few seconds each)
 POINTS = [dict(R_star=0.75, a_star=2.19, gamma_star=0.28, inv_G_star=0.0),
@@ -124,10 +125,7 @@ def test_cli_sample_and_export(tmp_path, capsys):
                                   ["--n", "4", "--workers", "0"]])
 def test_cli_sample_bad_input(tmp_path, args):
     store = tmp_path / "s.h5"
-    p = subprocess.run([sys.executable, "-m", "oracle.cli", "sample", *args, "--store", str(store)],
-                       capture_output=True, text=True)
-    assert p.returncode == 2, p.stderr
-    assert p.stderr.strip().startswith("transit: error:")
+    assert_cli_error(*run_cli("sample", *args, "--store", str(store)))
     assert not store.exists()
 
 

@@ -16,6 +16,14 @@ def run_cli(*args):
     return p.returncode, p.stdout, p.stderr
 
 
+def assert_cli_error(code, out, err):
+    """Bad input: exit status 2, nothing on stdout, one line 'transit: error: ...' on stderr."""
+    assert code == 2, err
+    lines = [l for l in err.strip().splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("transit: error:"), err
+    assert out == ""
+
+
 def test_static_json_keys(capsys):
     assert main(["oracle", "static", "--resolution", "coarse", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -41,11 +49,7 @@ def test_static_json_keys(capsys):
 )
 def test_transit_bad_input(tmp_path, args):
     store = tmp_path / "s.h5"
-    code, out, err = run_cli("oracle", "transit", *args, "--store", str(store))
-    assert code == 2
-    lines = [l for l in err.strip().splitlines() if l.strip()]
-    assert len(lines) == 1 and lines[0].startswith("transit: error:"), err
-    assert out == ""
+    assert_cli_error(*run_cli("oracle", "transit", *args, "--store", str(store)))
     assert not store.exists()
 
 
@@ -88,11 +92,7 @@ def test_help_everywhere():
     ],
 )
 def test_indent_bad_input(args):
-    code, out, err = run_cli("oracle", "indent", *args)
-    assert code == 2
-    lines = [l for l in err.strip().splitlines() if l.strip()]
-    assert len(lines) == 1 and lines[0].startswith("transit: error:"), err
-    assert out == ""
+    assert_cli_error(*run_cli("oracle", "indent", *args))
 
 
 def test_indent_json_keys(capsys):
@@ -112,9 +112,7 @@ def test_indent_json_keys(capsys):
                                   ["--alpha-deg", "3", "--Gamma-star", "-1"],
                                   ["--alpha-deg", "nan", "--Gamma-star", "0.015"]])
 def test_taper_bad_input(args):
-    code, out, err = run_cli("oracle", "taper", *args)
-    assert code == 2 and out == ""
-    assert err.strip().startswith("transit: error:")
+    assert_cli_error(*run_cli("oracle", "taper", *args))
 
 
 def test_indent_protocol_default_window_follows_the_depth():
