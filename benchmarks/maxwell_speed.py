@@ -17,10 +17,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "validation"))
 
 from oracle.experiments.indent import IndentProtocol, run_indent  # noqa: E402
 from oracle.experiments.transit import run_transit  # noqa: E402
 from oracle.units import TransitGroups  # noqa: E402
+from _report import write_markdown  # noqa: E402
 
 
 def main():
@@ -40,9 +42,7 @@ def main():
             L.append(f"| transit R* = {R}, a* = {a}, G* = 8 | {r.wall_s:.1f} | {r.steps} | {r.status} |")
     L += ["", f"Indentation: max {max(ind):.1f} s (target <= 10 s). Maxwell transit: median {np.median(tr):.1f} s, "
           f"max {max(tr):.1f} s (target median <= 30 s)."]
-    out = ROOT / "docs" / "validation" / "benchmark_maxwell.md"
-    out.write_text("\n".join(L) + "\n")
-    print("\n".join(L))
+    write_markdown("benchmark_maxwell", L)
 
 
 if __name__ == "__main__":

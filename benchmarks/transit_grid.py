@@ -19,10 +19,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "validation"))
 
 from oracle.experiments.transit import run_transit  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
 from oracle.units import TransitGroups  # noqa: E402
+from _report import write_markdown  # noqa: E402
 
 GRID = [(R, a) for R in (0.5, 0.625, 0.6875, 0.75) for a in (2.19, 10.0, 44.2)]
 STORE = ROOT / "docs" / "validation" / "transit_newtonian.h5"
@@ -65,9 +67,7 @@ def main():
     if len(rows):
         lines += ["", f"median wall {np.median(walls):.0f} s (target <= 15 s), median steps {np.median(steps):.0f}, "
                       f"median cost per step {1e3 * np.median(walls / np.maximum(steps, 1)):.0f} ms"]
-    out = ROOT / "docs" / "validation" / "benchmark_transit_grid.md"
-    out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_markdown("benchmark_transit_grid", lines)
 
 
 if __name__ == "__main__":

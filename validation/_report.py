@@ -18,12 +18,18 @@ def resolution_args(doc: str | None = None, default: str = "default"):
     return ap.parse_args()
 
 
+def write_markdown(stem: str, lines: list[str]) -> None:
+    """docs/validation/<stem>.md, also printed."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"{stem}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def write_outputs(stem: str, data: dict, lines: list[str]) -> None:
     """docs/validation/<stem>.json and .md; the Markdown is also printed."""
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"{stem}.json").write_text(json.dumps(data, indent=1))
-    (OUT / f"{stem}.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_markdown(stem, lines)
 
 
 def line_figure(stem: str, series, xlabel: str, ylabel: str, title: str = "", vline: float | None = None) -> None:
