@@ -235,18 +235,20 @@ class _Progress:
         self.stream.flush()
 
 
-def _append(store_path: str, rec: RunRecord, retries: int = 100) -> None:
-    """Append one record, retrying briefly if a reader holds the file at that moment."""
+def append_record(store_path, rec: RunRecord, overwrite: bool = False, retries: int = 100,
+                  pause: float = 0.1) -> None:
+    """Append one record (an already stored key is kept unless ``overwrite``), retrying
+    briefly while another process holds the file at that moment."""
     for i in range(retries):
         try:
             with SampleStore(store_path, "a") as st:
-                if compute_key(rec) not in st:
-                    st.append(rec)
+                if overwrite or compute_key(rec) not in st:
+                    st.append(rec, overwrite=overwrite)
             return
         except StoreError as exc:
             if "lock" not in str(exc).lower() or i == retries - 1:
                 raise
-            time.sleep(0.1)
+            time.sleep(pause)
 
 
 def run_campaign(points: list[dict], store: str, resolution: str = "default", workers: int = 1,
@@ -282,7 +284,7 @@ def run_campaign(points: list[dict], store: str, resolution: str = "default", wo
         bar = _Progress(len(todo)) if progress and todo else None
 
         def finished(rec):
-            _append(store, rec)
+            append_record(store, rec)
             summary.run += 1
             summary.by_status[rec.status] = summary.by_status.get(rec.status, 0) + 1
             if bar:

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-from multiprocessing import get_context
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,9 +24,8 @@ sys.path.insert(0, str(ROOT / "validation"))
 
 import numpy as np  # noqa: E402
 
-from oracle.experiments.transit import run_transit, transit_record  # noqa: E402
+from oracle.campaign import run_campaign  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
-from oracle.units import TransitGroups  # noqa: E402
 from surrogate.baseline import eq22  # noqa: E402
 from _report import write_outputs  # noqa: E402
 from transit_newtonian import GRID, fit_exponents  # noqa: E402
@@ -42,30 +39,13 @@ def gamma_star(R):
     return 31e-6 / (40.0 * R * 4e-6)
 
 
-def _run(job):
-    R, a = job
-    return job, transit_record(run_transit(TransitGroups(R, a, gamma_star(R)), "default"))
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    done = set()
-    if STORE.exists():
-        with SampleStore(STORE, "r") as st:
-            done = {(round(r.inputs["R_star"], 6), round(r.inputs["a_star"], 6)) for r in st.records()}
-    todo = [j for j in GRID if (round(j[0], 6), round(j[1], 6)) not in done]
-    todo.sort(key=lambda j: (-j[0], -j[1]))
-    print(f"{len(GRID) - len(todo)} done, {len(todo)} to run", flush=True)
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    if todo:
-        with get_context("spawn").Pool(args.workers) as pool:
-            for job, rec in pool.imap_unordered(_run, todo):
-                with SampleStore(STORE, "a") as st:
-                    st.append(rec)
-                print(job, rec.status, rec.outputs["T_star"], flush=True)
+    points = [dict(R_star=R, a_star=a, gamma_star=gamma_star(R), inv_G_star=0.0) for R, a in GRID]
+    s = run_campaign(points, str(STORE), resolution="default", workers=args.workers)
+    print(f"{s.skipped} already stored, {s.run} run: {s.by_status}", flush=True)
     report()
 
 

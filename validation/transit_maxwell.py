@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +21,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from oracle.experiments.transit import run_transit, transit_record  # noqa: E402
+from oracle.campaign import run_campaign  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
-from oracle.units import TransitGroups  # noqa: E402
 from surrogate.baseline import eq21  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "validation"))
@@ -69,11 +66,6 @@ def _key(R, a, G):
     return (round(R, 6), round(a, 6), round(G, 6))
 
 
-def _run(job):
-    R, a, G, res = job
-    return job, transit_record(run_transit(TransitGroups(R, a, GAMMA, G_star=G), res))
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=2)
@@ -81,21 +73,9 @@ def main():
     ap.add_argument("--report", action="store_true")
     args = ap.parse_args()
     if not args.report:
-        done = set()
-        if STORE.exists():
-            with SampleStore(STORE, "r") as st:
-                done = {_key(r.inputs["R_star"], r.inputs["a_star"], 1.0 / r.inputs["inv_G_star"]) for r in st.records()}
-        todo = [(R, a, G, args.resolution) for R in RS for a in AS for G in GS if _key(R, a, G) not in done]
-        todo.sort(key=lambda j: (-j[0], j[1]))
-        print(f"{len(done)} done, {len(todo)} to run", flush=True)
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
-        if todo:
-            with get_context("spawn").Pool(args.workers) as pool:
-                for job, rec in pool.imap_unordered(_run, todo):
-                    with SampleStore(STORE, "a") as st:
-                        st.append(rec)
-                    print(job[:3], rec.status, rec.outputs["T_star"], f"{rec.wall_s:.0f}s", flush=True)
+        points = [dict(R_star=R, a_star=a, gamma_star=GAMMA, inv_G_star=1.0 / G) for R in RS for a in AS for G in GS]
+        s = run_campaign(points, str(STORE), resolution=args.resolution, workers=args.workers)
+        print(f"{s.skipped} already stored, {s.run} run: {s.by_status}", flush=True)
     report()
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from oracle.campaign import append_record  # noqa: E402
 from oracle.experiments.transit import run_transit, transit_record  # noqa: E402
 from oracle.solver import Resolution  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
@@ -52,22 +52,6 @@ def _run(job):
     return job, transit_record(r)
 
 
-def _append(rec, overwrite):
-    """Append with retries: another campaign process may hold the store for a moment."""
-    from oracle.store import StoreError
-
-    for attempt in range(120):
-        try:
-            with SampleStore(STORE, "a") as st:
-                st.append(rec, overwrite=overwrite)
-            return
-        except StoreError as exc:
-            if "lock" not in str(exc).lower() and "in use" not in str(exc).lower():
-                raise
-            time.sleep(1.0)
-    raise RuntimeError("store stayed locked for 2 minutes")
-
-
 def campaign(workers: int, only: str | None, redo=()):
     jobs = [j for j in variants() if only is None or j[0] == only]
     done = set()
@@ -93,7 +77,9 @@ def campaign(workers: int, only: str | None, redo=()):
     ctx = get_context("spawn")
     with ctx.Pool(workers) as pool:
         for job, rec in pool.imap_unordered(_run, todo):
-            _append(rec, (round(job[1], 6), round(job[2], 6), rec.settings["name"]) in redo)
+            # another process may hold the store for a moment: wait up to 2 minutes
+            append_record(STORE, rec, overwrite=(round(job[1], 6), round(job[2], 6), rec.settings["name"]) in redo,
+                          retries=120, pause=1.0)
             print(f"{job}: {rec.status} T*={rec.outputs['T_star']:.5g} steps={rec.outputs['steps']:.0f} "
                   f"wall={rec.wall_s:.0f}s vol={rec.outputs['volume_drift']:.2e}", flush=True)
 
