@@ -1,8 +1,12 @@
 """Sampling campaigns: a design of FE cases run in parallel into one HDF5 store.
 
-* Designs: scrambled Sobol or Latin hypercube over a box of the transit inputs
-  (1/G*, R*, log a*, γ*), or points from a CSV file (columns R_star, a_star, gamma_star
-  and optionally inv_G_star or G_star).
+* Experiments: ``transit`` (capillary transit, inputs (1/G*, R*, a*, γ*)) and ``indent``
+  (the Worthen indentation, inputs the similarity groups λV/R_cell and γ/(G R_cell) of
+  PHYSICS.md §3, realised in SI with G = ``oracle.experiments.indent.G_REF``).
+* Designs: scrambled Sobol or Latin hypercube over a box of the inputs
+  (``TRANSIT_BOX``: 1/G*, R*, log a*, γ*; ``INDENT_BOX``: log λV/R, log γ/(GR)), or points
+  from a CSV file (transit: columns R_star, a_star, gamma_star and optionally
+  inv_G_star or G_star; indent: lam_V_over_R, gamma_over_GR).
 * Executors: local worker processes (``workers``), or a Dask distributed scheduler
   (``scheduler`` address, or a ``distributed.Client``).
 * Resume: every run is keyed by its inputs, the oracle settings and the oracle version
@@ -38,6 +42,16 @@ TRANSIT_BOX = {
     "log_a_star": (math.log(1.0), math.log(50.0)),
     "gamma_star": (0.05, 0.7),
 }
+
+# default box of the shipped indentation data sets: Table 1 has λV/R = 0.2125 and
+# γ/(GR) = 0.0057-0.042; the box spans a decade or more on each side of both
+INDENT_BOX = {
+    "log_lam_V_over_R": (math.log(0.02), math.log(3.0)),
+    "log_gamma_over_GR": (math.log(0.002), math.log(0.2)),
+}
+
+BOXES = {"transit": TRANSIT_BOX, "indent": INDENT_BOX}
+EXPERIMENTS = tuple(BOXES)
 
 
 class CampaignError(Exception):
@@ -83,14 +97,23 @@ def box_design(n: int, kind: str = "sobol", box: dict | None = None, seed: int =
     return out
 
 
-def csv_design(path: str) -> list[dict]:
-    """Points from a CSV file with a header row (R_star, a_star, gamma_star and
-    optionally inv_G_star or G_star)."""
+def csv_design(path: str, experiment: str = "transit") -> list[dict]:
+    """Points from a CSV file with a header row: transit R_star, a_star, gamma_star and
+    optionally inv_G_star or G_star; indent lam_V_over_R, gamma_over_GR."""
+    _check_experiment(experiment)
     try:
         with open(path, newline="") as fh:
             rows = list(csv.DictReader(fh))
     except OSError as exc:
         raise CampaignError(f"{path}: cannot read design ({exc.strerror or exc})") from None
+    if experiment == "indent":
+        need = ("lam_V_over_R", "gamma_over_GR")
+        if not rows or not set(need) <= set(rows[0]):
+            raise CampaignError(f"{path}: needs columns {list(need)}")
+        try:
+            return [{k: float(r[k]) for k in need} for r in rows]
+        except (ValueError, TypeError):
+            raise CampaignError(f"{path}: not a number in the design") from None
     need = {"R_star", "a_star", "gamma_star"}
     if not rows or not need <= set(rows[0]):
         raise CampaignError(f"{path}: needs columns {sorted(need)} (and optionally inv_G_star or G_star)")
@@ -108,6 +131,11 @@ def csv_design(path: str) -> list[dict]:
             raise CampaignError(f"{path}:{i}: not a number in {dict(r)}") from None
         out.append(p)
     return out
+
+
+def _check_experiment(experiment: str) -> None:
+    if experiment not in EXPERIMENTS:
+        raise CampaignError(f"unknown experiment {experiment!r} (choose {', '.join(EXPERIMENTS)})")
 
 
 def transit_groups(point: dict) -> TransitGroups:
@@ -141,11 +169,42 @@ def _transit_job(point: dict, resolution: str) -> Job:
     return Job("transit", dict(point), resolution, compute_key(probe))
 
 
+def _indent_job(point: dict, resolution: str) -> Job:
+    from .experiments.indent import effective_resolution, indent_inputs, protocol_from_groups
+
+    proto = protocol_from_groups(point["lam_V_over_R"], point["gamma_over_GR"])  # validates
+    probe = RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
+                      status="failed", reason="probe", oracle_version=__version__,
+                      settings=effective_resolution(proto, resolution).as_dict(), wall_s=0.0)
+    return Job("indent", dict(point), resolution, compute_key(probe))
+
+
+def make_job(point: dict, resolution: str, experiment: str = "transit") -> Job:
+    _check_experiment(experiment)
+    return (_indent_job if experiment == "indent" else _transit_job)(point, resolution)
+
+
+def _run_indent_job(job: Job) -> RunRecord:
+    from .experiments.indent import (effective_resolution, indent_inputs, indent_record, protocol_from_groups,
+                                     run_indent)
+
+    t0 = time.perf_counter()
+    proto = protocol_from_groups(job.point["lam_V_over_R"], job.point["gamma_over_GR"])
+    try:
+        return indent_record(run_indent(proto, job.resolution))
+    except Exception as exc:  # never drop a run: record why it failed
+        return RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
+                         status="failed", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                         oracle_version=__version__, settings=effective_resolution(proto, job.resolution).as_dict(),
+                         wall_s=time.perf_counter() - t0)
+
+
 def run_job(job: Job) -> RunRecord:
     """Run one job in a worker; an exception becomes a ``failed`` record with its reason."""
     t0 = time.perf_counter()
-    if job.experiment != "transit":
-        raise CampaignError(f"unknown experiment {job.experiment!r}")
+    _check_experiment(job.experiment)
+    if job.experiment == "indent":
+        return _run_indent_job(job)
     from .experiments.transit import run_transit, transit_inputs, transit_record
     from .solver import Resolution
 
@@ -252,15 +311,16 @@ def append_record(store_path, rec: RunRecord, overwrite: bool = False, retries: 
 
 
 def run_campaign(points: list[dict], store: str, resolution: str = "default", workers: int = 1,
-                 scheduler=None, progress: bool = True, experiment: str = "transit") -> CampaignSummary:
-    """Run every point not yet in ``store``; returns the summary. ``scheduler``: a Dask
-    scheduler address or a ``distributed.Client`` (then ``workers`` is ignored)."""
-    if experiment != "transit":
-        raise CampaignError(f"unknown experiment {experiment!r} (the indentation campaigns need FE oracle II)")
+                 scheduler=None, progress: bool = True, experiment: str = "transit",
+                 limit: int | None = None) -> CampaignSummary:
+    """Run every point not yet in ``store`` (at most ``limit`` of them: a chunk of a long
+    campaign); returns the summary. ``scheduler``: a Dask scheduler address or a
+    ``distributed.Client`` (then ``workers`` is ignored)."""
+    _check_experiment(experiment)
     if not (isinstance(workers, int) and workers >= 1):
         raise CampaignError(f"workers must be a positive integer, got {workers!r}")
     try:
-        jobs = [_transit_job(p, resolution) for p in points]  # validate everything first
+        jobs = [make_job(p, resolution, experiment) for p in points]  # validate everything first
     except (ParameterError, ValueError, KeyError) as exc:
         raise CampaignError(f"bad design point: {exc}") from None
     summary = CampaignSummary(total=len(jobs))
@@ -281,6 +341,8 @@ def run_campaign(points: list[dict], store: str, resolution: str = "default", wo
             else:
                 seen.add(j.key)
                 todo.append(j)
+        if limit is not None:
+            todo = todo[: max(int(limit), 0)]
         bar = _Progress(len(todo)) if progress and todo else None
 
         def finished(rec):
@@ -331,7 +393,7 @@ def _run_dask(todo, scheduler, finished):
     own = not isinstance(scheduler, Client)
     client = Client(scheduler) if own else scheduler
     try:
-        futures = [client.submit(run_job, j, key=f"transit-{j.key}", pure=False) for j in todo]
+        futures = [client.submit(run_job, j, key=f"{j.experiment}-{j.key}", pure=False) for j in todo]
         for fut in as_completed(futures):
             finished(fut.result())
     finally:

@@ -162,17 +162,17 @@ def cmd_taper(args) -> int:
 
 
 def cmd_sample(args) -> int:
-    from .campaign import TRANSIT_BOX, CampaignError, box_design, csv_design, run_campaign
+    from .campaign import BOXES, CampaignError, box_design, csv_design, run_campaign
 
     try:
         if args.design == "csv":
             if not args.points:
                 raise CLIError("--design csv needs --points FILE")
-            points = csv_design(args.points)
+            points = csv_design(args.points, args.experiment)
         else:
             if args.n is None:
                 raise CLIError(f"--design {args.design} needs --n")
-            box = dict(TRANSIT_BOX)
+            box = dict(BOXES[args.experiment])
             for spec in args.box or []:
                 try:
                     name, rng = spec.split("=")
@@ -184,7 +184,7 @@ def cmd_sample(args) -> int:
                 box[name] = (lo, hi)
             points = box_design(args.n, args.design, box, seed=args.seed)
         summary = run_campaign(points, args.store, resolution=args.resolution, workers=args.workers,
-                               scheduler=args.scheduler, progress=not args.json)
+                               scheduler=args.scheduler, progress=not args.json, experiment=args.experiment)
     except CampaignError as exc:
         raise CLIError(str(exc)) from None
     s = summary.as_dict()
@@ -238,9 +238,12 @@ def cmd_store_info(args) -> int:
             runs=len(st),
             by_status={str(k): int(np.sum(status == k)) for k in np.unique(status)},
             by_experiment={str(k): int(np.sum(exps == k)) for k in np.unique(exps)},
+            provenance=st.provenance,
         )
-    _emit(summary, args.json, [f"{args.file}: {summary['runs']} runs", f"status: {summary['by_status']}",
-                               f"experiments: {summary['by_experiment']}"])
+    lines = [f"{args.file}: {summary['runs']} runs", f"status: {summary['by_status']}",
+             f"experiments: {summary['by_experiment']}"]
+    lines += [f"{k}: {v}" for k, v in sorted(summary["provenance"].items())]
+    _emit(summary, args.json, lines)
     return 0
 
 
@@ -316,13 +319,16 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ps.set_defaults(func=cmd_static)
 
-    psa = sub.add_parser("sample", help="run a design of transit cases into an HDF5 store (resumable)")
+    psa = sub.add_parser("sample", help="run a design of transit or indentation cases into an HDF5 store (resumable)")
+    psa.add_argument("--experiment", choices=["transit", "indent"], default="transit")
     psa.add_argument("--design", choices=["sobol", "lhs", "csv"], default="sobol")
     psa.add_argument("--n", type=int, help="number of design points (sobol, lhs)")
     psa.add_argument("--seed", type=int, default=0, help="design seed")
-    psa.add_argument("--points", help="CSV of points (R_star, a_star, gamma_star[, inv_G_star | G_star])")
+    psa.add_argument("--points", help="CSV of points (transit: R_star, a_star, gamma_star[, inv_G_star | G_star]; "
+                                      "indent: lam_V_over_R, gamma_over_GR)")
     psa.add_argument("--box", action="append", metavar="NAME=LO:HI",
-                     help="override a box range: inv_G_star, R_star, log_a_star, gamma_star")
+                     help="override a box range: transit inv_G_star, R_star, log_a_star, gamma_star; "
+                          "indent log_lam_V_over_R, log_gamma_over_GR")
     psa.add_argument("--store", required=True, help="HDF5 sample store (created if missing)")
     psa.add_argument("--workers", type=int, default=1, help="local worker processes")
     psa.add_argument("--scheduler", help="Dask distributed scheduler address (instead of local workers)")

@@ -70,6 +70,17 @@ class Resolution:
     spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
     spline_tol: float = 0.02  # ... when they are more than about this many chords off it
     convect: str = "post"  # Maxwell convected stress: F of this step after the solve ("post") or the last one ("lagged")
+    # how the surface and mesh move: with the material ("lagrangian", always for a cell
+    # with memory), or surface nodes along their normal plus harmonic interior motion
+    # ("normal", the 0.2 oracle's Newtonian path; first order in h at the contact edge,
+    # docs/validation/transit_newtonian_discussion.md)
+    mesh_motion: str = "lagrangian"
+
+    def __post_init__(self):
+        if self.mesh_motion not in ("lagrangian", "normal"):
+            raise ValueError(f"mesh_motion must be 'lagrangian' or 'normal', got {self.mesh_motion!r}")
+        if self.convect not in ("post", "lagged"):
+            raise ValueError(f"convect must be 'post' or 'lagged', got {self.convect!r}")
 
     @classmethod
     def named(cls, name: str) -> "Resolution":
@@ -99,6 +110,7 @@ class Resolution:
             spline_mids=self.spline_mids,
             spline_tol=self.spline_tol,
             convect=self.convect,
+            mesh_motion=self.mesh_motion,
         )
 
     def as_dict(self) -> dict:
@@ -474,24 +486,29 @@ class CellSolver:
         )
 
     def advance(self, state: CellState, res: StepResult) -> CellState:
-        """Move the free surface by dt times its normal velocity and move the mesh with it.
+        """Move the surface and the mesh by one step.
 
-        Only the normal velocity changes the shape; moving the surface nodes with it
-        (instead of the full velocity) keeps them from sliding along curved walls, which
-        would otherwise limit the step by the tangential speed. A Newtonian cell carries
-        no history, so the interior only has to follow the surface: it is moved by
-        harmonic extension (ALE) and re-meshed by gmsh when the chain is redistributed
-        (its spacing drifted) or a triangle degrades.
+        ``Resolution.mesh_motion = "lagrangian"`` (the default, and always for a cell with
+        memory): every node moves with the material velocity; contact nodes slide along
+        the wall. The mesh is kept while its triangles stay good and re-meshed by gmsh
+        (with a stress transfer for a cell with memory) when the chain is redistributed
+        or a triangle degrades. ``"normal"`` (the 0.2 Newtonian path): surface nodes move
+        by the normal velocity only, contact nodes along the body normal, and the interior
+        follows by harmonic extension (ALE). That path keeps nodes from sliding along
+        curved walls, but its T* was first order in h (the contact edge lags by up to one
+        edge); the Lagrangian path changes T* by 0.04-0.1 % under h/2
+        (docs/validation/transit_newtonian.md).
         """
         curve = state.mesh.curve
         dt = res.dt
         history = getattr(self.material, "has_history", False)
+        lagrangian = history or self.res.mesh_motion == "lagrangian"
         nrm = node_normals(curve)
-        if history:
-            # a cell with memory carries its stress at material points: the surface and
-            # the mesh move with the material (Lagrangian), contact nodes slide on the wall
+        if lagrangian:
+            # the surface and the mesh move with the material, contact nodes slide on the
+            # wall (a cell with memory must: it carries its stress at material points)
             disp = dt * res.u_nodes
-        if not history and res.contact_nodes.any() and self.bodies:
+        if not lagrangian and res.contact_nodes.any() and self.bodies:
             # nodes in contact move along the body's normal, which keeps them on it
             pts = _chain_node_points(curve)
             c = res.contact_nodes
@@ -501,7 +518,7 @@ class CellSolver:
                 sel = np.flatnonzero(c)[nb == k]
                 if len(sel):
                     nrm[:, sel] = -body.normal(pts[:, sel], state.t)
-        if not history:
+        if not lagrangian:
             un = np.sum(res.u_nodes * nrm, axis=0)
             disp = dt * un * nrm
         X = curve.X + disp[:, 0::2]
@@ -549,10 +566,10 @@ class CellSolver:
         mesh = None
         # (a cell with memory re-meshes, and transfers its stress, when its chain is
         # redistributed: the new surface nodes are no longer material points)
-        if new_curve.n_edges == curve.n_edges and not (history and redistributed):
-            # keep the triangulation and move it (ALE; Lagrangian for a cell with memory)
-            # while its elements stay good
-            if history:
+        if new_curve.n_edges == curve.n_edges and not (lagrangian and redistributed):
+            # keep the triangulation and move it (with the material, or ALE) while its
+            # elements stay good
+            if lagrangian:
                 p = state.mesh.p + dt * res.u_vertices
                 p[:, state.mesh.chain] = new_curve.X
                 moved = state.mesh.with_points(p, new_curve.M)

@@ -484,6 +484,36 @@ class SampleStore:
         except Exception as exc:
             raise StoreError(f"{self.path}: cannot read /{_RUNS} ({_one_line(exc)})") from None
 
+    # -- provenance --------------------------------------------------------------
+
+    @property
+    def provenance(self) -> dict:
+        """Store-level provenance (what made the data set: design, commit, resolution, date,
+        ...), a JSON object in the root attribute ``provenance_json``; {} if none."""
+        raw = self._file().attrs.get("provenance_json")
+        if raw is None:
+            return {}
+        try:
+            out = json.loads(_as_str(raw))
+        except ValueError:
+            raise StoreError(f"{self.path}: provenance_json is not valid JSON") from None
+        if not isinstance(out, dict):
+            raise StoreError(f"{self.path}: provenance_json is not a JSON object")
+        return out
+
+    def set_provenance(self, items: dict) -> None:
+        """Merge ``items`` (JSON-serialisable) into the store's provenance."""
+        if self.mode != "a":
+            raise StoreError(f"{self.path}: store opened read-only")
+        merged = self.provenance
+        merged.update(items)
+        try:
+            text = json.dumps(merged, sort_keys=True)
+        except TypeError as exc:
+            raise StoreError(f"provenance must be JSON-serialisable ({exc})") from None
+        self._file().attrs["provenance_json"] = text
+        self._file().flush()
+
     # -- writing -----------------------------------------------------------------
 
     @staticmethod
@@ -537,7 +567,9 @@ class SampleStore:
                 go.attrs[name] = np.float64(value)
             gh = g.create_group("histories", track_order=True)
             for name, arr in rec["histories"].items():
-                gh.create_dataset(name, data=arr, dtype=np.float64)
+                # long histories are stored gzip-compressed (lossless; plain h5py reads them)
+                packed = dict(compression="gzip", shuffle=True) if arr.size >= 64 else {}
+                gh.create_dataset(name, data=arr, dtype=np.float64, **packed)
             if exists:
                 del runs[key]
             f.move(tmp_path, f"{_RUNS}/{key}")

@@ -123,3 +123,24 @@ def T_dimensional(T_star_value: float, delta_P: float, mu: float) -> float:
 def capillary_time(mu: float, R: float, gamma: float) -> float:
     """μ R / γ, the time scale of tension-driven shape relaxation."""
     return mu * R / gamma
+
+
+def transit_groups_arrays(G, mu, gamma, R_min, a, R_cell, delta_P):
+    """Vectorised SI → dimensionless groups for the surrogate's front end: arrays (or
+    scalars) of G (Pa, inf = Newtonian), μ (Pa·s), γ (N/m), R_min, a, R_cell (m) and ΔP (Pa),
+    broadcast together; returns (G*, R*, a*, γ*) and the time scale μ/ΔP (s) that turns T*
+    into T. Raises ParameterError on non-positive or NaN inputs."""
+    import numpy as np
+
+    arrs = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (G, mu, gamma, R_min, a, R_cell, delta_P)))
+    names = ("G", "mu", "gamma", "R_min", "a", "R_cell", "delta_P")
+    for name, v in zip(names, arrs):
+        if np.isnan(v).any():
+            raise ParameterError(f"{name} contains NaN")
+        if name == "gamma":
+            if (v < 0).any() or np.isinf(v).any():
+                raise ParameterError("gamma must be non-negative and finite")
+        elif (v <= 0).any() or (name != "G" and np.isinf(v).any()):
+            raise ParameterError(f"{name} must be positive" + (" (inf allowed: Newtonian)" if name == "G" else " and finite"))
+    G, mu, gamma, R_min, a, R_cell, dP = arrs
+    return (G / dP, R_min / R_cell, a / R_cell, gamma / (dP * R_min)), mu / dP

@@ -116,7 +116,7 @@ def test_cli_sample_and_export(tmp_path, capsys):
     assert main(["store", "export", str(store), "--csv", str(out_csv)]) == 0
     rows = list(csv.DictReader(open(out_csv)))
     assert len(rows) == 1 and rows[0]["status"] == "passed"
-    assert float(rows[0]["out.T_star"]) == pytest.approx(1.366, rel=0.01)
+    assert float(rows[0]["out.T_star"]) == pytest.approx(1.319, rel=0.01)
     assert rows[0]["in.R_star"] == repr(0.75)
 
 
@@ -167,3 +167,47 @@ def test_kill_9_loses_at_most_the_run_in_flight(tmp_path):
     assert summary["skipped"] == n_after and summary["run"] == 4 - n_after
     with SampleStore(store, "r") as st:
         assert len(st) == 4
+
+
+def test_indent_campaign_and_similarity(tmp_path):
+    """An indentation design point is stored with its scaled outputs, and the similarity
+    of PHYSICS.md §3 holds: at the same (λV/R, γ/(GR)) a cell with another G (and μ, γ
+    scaled with it) gives the same F/(G R²) history and scaled stiffness."""
+    from oracle.experiments.indent import G_REF, protocol_from_groups, run_indent
+
+    pts = tmp_path / "i.csv"
+    pts.write_text("lam_V_over_R,gamma_over_GR\n0.2125,0.0124\n")
+    store = tmp_path / "i.h5"
+    assert main(["sample", "--experiment", "indent", "--design", "csv", "--points", str(pts),
+                 "--store", str(store), "--resolution", "coarse", "--json"]) == 0
+    with SampleStore(store, "r") as st:
+        (rec,) = list(st.records())
+    assert rec.experiment == "indent" and rec.status == "ok"
+    assert rec.inputs["lam_V_over_R"] == pytest.approx(0.2125) and rec.inputs["G"] == G_REF
+    k_star = rec.outputs["stiffness_star"]
+    assert rec.outputs["stiffness"] == pytest.approx(k_star * G_REF * 4e-6)
+    assert 0.3 < k_star < 0.9  # Table 1 row 2: 1.65 nN/um / (625 Pa * 4 um) = 0.66
+    h = rec.histories
+    assert len(h["t"]) == len(h["force"]) == len(h["depth"]) and h["depth"].max() == pytest.approx(1.5e-6)
+    assert h["shape_max_r"].shape == h["shape_max_z"].shape and h["shape_end_r"].size > 10
+    other = run_indent(protocol_from_groups(0.2125, 0.0124, G=1350.0), "coarse")
+    assert other.stiffness / (1350.0 * 4e-6) == pytest.approx(k_star, rel=1e-6)
+    np.testing.assert_allclose(other.force / (1350.0 * 16e-12), h["force"] / (G_REF * 16e-12), rtol=1e-6, atol=1e-9)
+    # a second campaign over the same point skips it
+    s = run_campaign([dict(lam_V_over_R=0.2125, gamma_over_GR=0.0124)], str(store), resolution="coarse",
+                     progress=False, experiment="indent")
+    assert (s.run, s.skipped) == (0, 1)
+    with pytest.raises(CampaignError):
+        run_campaign([dict(lam_V_over_R=-1.0, gamma_over_GR=0.01)], str(store), resolution="coarse",
+                     progress=False, experiment="indent")
+
+
+def test_store_provenance_round_trip(tmp_path):
+    store = tmp_path / "p.h5"
+    with SampleStore(store, "a") as st:
+        assert st.provenance == {}
+        st.set_provenance(dict(commit="abc", resolution="default"))
+        st.set_provenance(dict(date="2026-12-14"))
+    with SampleStore(store, "r") as st:
+        assert st.provenance == dict(commit="abc", resolution="default", date="2026-12-14")
+    assert main(["store", "info", str(store), "--json"]) == 0

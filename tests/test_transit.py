@@ -15,7 +15,7 @@ from surrogate.baseline import eq22
 # Reference: R* = 0.75, a* = 2.19, gamma* = 0.28, coarse resolution, computed with this
 # oracle (see docs/validation/). The tolerance (1%) is far below what a broken
 # tension, load or contact term changes (tens of per cent) and far above round-off.
-REF = dict(R=0.75, a=2.19, g=0.28, T_star=1.36600)
+REF = dict(R=0.75, a=2.19, g=0.28, T_star=1.31915)
 
 
 @pytest.fixture(scope="module")

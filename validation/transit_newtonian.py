@@ -21,6 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from oracle import __version__  # noqa: E402
 from oracle.campaign import append_record  # noqa: E402
 from oracle.experiments.transit import run_transit, transit_record  # noqa: E402
 from oracle.solver import Resolution  # noqa: E402
@@ -58,6 +59,8 @@ def campaign(workers: int, only: str | None, redo=()):
     if STORE.exists():
         with SampleStore(STORE, "r") as st:
             for rec in st.records():
+                if rec.oracle_version != __version__:
+                    continue
                 tag = (round(rec.inputs["R_star"], 6), round(rec.inputs["a_star"], 6), rec.settings["name"])
                 if tag not in redo:
                     done.add(tag)
@@ -102,7 +105,7 @@ def fit_exponents(R, a, T):
 
 def report():
     with SampleStore(STORE, "r") as st:
-        recs = list(st.records())
+        recs = [r for r in st.records() if r.oracle_version == __version__]
     rows = {}
     for rec in recs:
         rows[(round(rec.inputs["R_star"], 6), round(rec.inputs["a_star"], 6), rec.settings["name"])] = rec

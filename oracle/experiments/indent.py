@@ -121,11 +121,24 @@ def indent_resolution(name: str = "default") -> Resolution:
     return base
 
 
+def effective_resolution(protocol: IndentProtocol, resolution: str | Resolution = "default",
+                         steps_per_stroke: int = 300) -> Resolution:
+    """The settings an indentation runs with (and is keyed by in a store): the preset,
+    with the external drag relative to the cell's effective viscosity over a step."""
+    res = copy.copy(resolution if isinstance(resolution, Resolution) else indent_resolution(resolution))
+    # the vanishing drag must stay negligible against the cell's own stiffness over a
+    # step, μ_eff = μ dt/(λ + dt), not against μ: for a nearly elastic cell (λ ≫ dt) a drag
+    # of 1e-6 μ dissipated a quarter of the indentation work (docs/validation/indent_energy.md)
+    dt_step = (protocol.t_turn / protocol.relaxation_time) / steps_per_stroke  # scaled, λ = 1
+    res.drag = res.drag * dt_step / (1.0 + dt_step)
+    return res
+
+
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
                on_step=None) -> IndentResult:
     t_wall = time.perf_counter()
     protocol.validate()
-    res = resolution if isinstance(resolution, Resolution) else indent_resolution(resolution)
+    res = effective_resolution(protocol, resolution, steps_per_stroke)
     L = protocol.R_cell
     S = protocol.G
     tau = protocol.relaxation_time
@@ -134,12 +147,6 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
     material = Maxwell(1.0, 1.0)
     tension = ConstantTension(protocol.gamma).scaled(S, L)
-    # the vanishing drag must stay negligible against the cell's own stiffness over a
-    # step, μ_eff = μ dt/(λ + dt), not against μ: for a nearly elastic cell (λ ≫ dt) a drag
-    # of 1e-6 μ dissipated a quarter of the indentation work (docs/validation/indent_energy.md)
-    dt_step = (protocol.t_turn / tau) / steps_per_stroke  # scaled, λ = 1
-    res = copy.copy(res)
-    res.drag = res.drag * dt_step / (1.0 + dt_step)
     solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau
@@ -193,3 +200,57 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
         out.shape_end = shapes["end"] * L
     out.wall_s = time.perf_counter() - t_wall
     return out
+
+
+# --------------------------------------------------------------------------- campaigns
+
+# reference modulus of the SI realisation of a similarity point (PHYSICS.md §3: the
+# scaled problem depends on λV/R_cell and γ/(G R_cell) only, so any G gives the same
+# F/(G R_cell²); 625 Pa is Table 1's middle row)
+G_REF = 625.0
+
+
+def protocol_from_groups(lam_V_over_R: float, gamma_over_GR: float, G: float = G_REF, **overrides) -> IndentProtocol:
+    """The SI protocol of a similarity point (λV/R_cell, γ/(G R_cell)) with the Worthen
+    geometry and speed (or ``overrides``) and modulus ``G``."""
+    for name, v in (("lam_V_over_R", lam_V_over_R), ("gamma_over_GR", gamma_over_GR)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} must be a positive finite number, got {v!r}")
+    base = IndentProtocol(G=G, mu=1.0, gamma=0.0, **overrides)
+    lam = lam_V_over_R * base.R_cell / base.speed
+    proto = IndentProtocol(G=G, mu=G * lam, gamma=gamma_over_GR * G * base.R_cell, **overrides)
+    proto.validate()
+    return proto
+
+
+def indent_inputs(protocol: IndentProtocol) -> dict:
+    """Store inputs of an indentation: the similarity groups and the SI realisation."""
+    p = protocol
+    return dict(lam_V_over_R=p.relaxation_time * p.speed / p.R_cell, gamma_over_GR=p.gamma / (p.G * p.R_cell),
+                depth_over_R=p.depth / p.R_cell, G=p.G, mu=p.mu, gamma=p.gamma, R_cell=p.R_cell,
+                indenter_radius=p.indenter_radius, corner_radius=p.corner_radius, speed=p.speed, depth=p.depth,
+                fit_from=p.window[0], fit_to=p.window[1])
+
+
+def indent_record(result: IndentResult):
+    """The store record of an indentation run. Outputs in SI and scaled (``*_star``:
+    force / (G R²), stiffness / (G R), hysteresis / (G R³)); histories t, depth, force in SI
+    and the shapes at maximum indentation and at return as r, z node coordinates."""
+    from ..store import RunRecord
+
+    p = result.protocol
+    GR = p.G * p.R_cell
+    out = dict(stiffness=result.stiffness, stiffness_star=result.stiffness / GR,
+               hysteresis=result.hysteresis, hysteresis_star=result.hysteresis / (GR * p.R_cell**2),
+               peak_force=result.peak_force, peak_force_star=result.peak_force / (GR * p.R_cell),
+               steps=float(result.steps), volume_drift=result.volume_drift)
+    hist = dict(t=result.t, depth=result.depth, force=result.force)
+    for name, shape in (("max", result.shape_max), ("end", result.shape_end)):
+        if shape is not None:
+            hist[f"shape_{name}_r"], hist[f"shape_{name}_z"] = shape[0], shape[1]
+    return RunRecord(
+        experiment="indent", inputs=indent_inputs(p), outputs=out,
+        histories={k: np.asarray(v, dtype=float) for k, v in hist.items()},
+        status=result.status, reason=result.reason, oracle_version=result.oracle_version,
+        settings=dict(result.resolution), wall_s=float(result.wall_s),
+    )

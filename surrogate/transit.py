@@ -1,0 +1,534 @@
+"""Gaussian-process transit-time emulator over (G*, R*, a*, γ*) that replaces Eq. 21.
+
+The emulator predicts the dimensionless transit time T* = TΔP/μ of a cell that creeps
+through the constriction, with its uncertainty, and the probability of each outcome:
+
+* ``blocked``: the cell never passes (T* = ∞);
+* ``snap``: a soft cell under the suddenly applied ΔP loses elastic equilibrium and
+  passes within a few time steps (T* ≈ 0; docs/validation/transit_maxwell.md);
+* ``creep``: it passes in finite viscous time; this is what the GP models.
+
+Inputs are the dimensionless groups (G*, R*, a*, γ*), G* = inf meaning Newtonian. The
+GP works in the transformed inputs z = (1/G*, R*, log a*, γ*), scaled to the unit box of
+the training range, and on log T*. The paper's Eq. 21 (Eq. 22 when G* = inf) is the
+prior mean, so the GP learns the correction log T* − log T*_Eq21. The kernel is an
+anisotropic Matérn (ν = 5/2 by default) times an amplitude, plus a white-noise term for
+the oracle's discretisation error, all fitted by maximum marginal likelihood
+(scikit-learn's optimiser, with restarts); prediction is done here from the stored
+arrays, so a saved emulator reproduces its predictions bit for bit.
+
+The outcome classifier is a multinomial logistic regression on cubic polynomial
+features of z (scikit-learn). With a single outcome in the training data it returns
+that outcome with probability one and says so in ``classes_``.
+
+Persistence is HDF5 (arrays plus attributes, no pickle): ``save`` / ``load``. The
+optional tabulated fast path (``tabulate``) stores the GP correction's mean and
+variance on a grid over the box and interpolates them multilinearly, for the millions
+of calls a network model makes; its interpolation error is measured in
+docs/validation/surrogate.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from itertools import product
+
+import numpy as np
+
+from .baseline import eq21
+
+FEATURES = ("inv_G_star", "R_star", "log_a_star", "gamma_star")
+INPUTS = ("G_star", "R_star", "a_star", "gamma_star")
+CLASSES = ("blocked", "snap", "creep")
+FORMAT = "neutrophil-transit-surrogate"
+FORMAT_VERSION = 1
+_CHUNK = 20000
+
+
+class SurrogateError(ValueError):
+    """Bad input to, or a bad file for, a surrogate (one clear line)."""
+
+
+class ExtrapolationWarning(UserWarning):
+    """A query lies outside the box the surrogate was trained on."""
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def as_groups(X) -> np.ndarray:
+    """Validate an array of shape (..., 4) with columns (G*, R*, a*, γ*)."""
+    try:
+        X = np.asarray(X, dtype=float)
+    except (TypeError, ValueError):
+        raise SurrogateError("inputs must be numeric, shape (..., 4): G*, R*, a*, gamma*") from None
+    if X.ndim == 0 or X.shape[-1] != 4:
+        raise SurrogateError(f"inputs must have shape (..., 4) (G*, R*, a*, gamma*), got {X.shape}")
+    if np.isnan(X).any():
+        raise SurrogateError("inputs contain NaN")
+    G, R, a, g = (X[..., k] for k in range(4))
+    if (G <= 0).any():
+        raise SurrogateError("G* must be positive (inf = Newtonian)")
+    if ((R <= 0) | (R >= 1) | ~np.isfinite(R)).any():
+        raise SurrogateError("R* must satisfy 0 < R* < 1")
+    if ((a <= 0) | ~np.isfinite(a)).any():
+        raise SurrogateError("a* must be positive and finite")
+    if ((g < 0) | ~np.isfinite(g)).any():
+        raise SurrogateError("gamma* must be non-negative and finite")
+    return X
+
+
+def features(X) -> np.ndarray:
+    """(G*, R*, a*, γ*) → (1/G*, R*, log a*, γ*), shape preserved."""
+    X = as_groups(X)
+    with np.errstate(divide="ignore"):
+        inv = np.where(np.isinf(X[..., 0]), 0.0, 1.0 / X[..., 0])
+    return np.stack([inv, X[..., 1], np.log(X[..., 2]), X[..., 3]], axis=-1)
+
+
+def prior_log_mean(X, kind: str = "eq21") -> np.ndarray:
+    """log T* of the prior mean: Eq. 21 (Eq. 22 for G* = inf), or 0 (``"none"``)."""
+    X = np.asarray(X, dtype=float)
+    if kind == "none":
+        return np.zeros(X.shape[:-1])
+    if kind != "eq21":
+        raise SurrogateError(f"unknown prior mean {kind!r} (choose eq21 or none)")
+    return np.log(eq21(X[..., 0], X[..., 1], X[..., 2]))
+
+
+# --------------------------------------------------------------------------- kernel
+
+
+def matern(A: np.ndarray, B: np.ndarray, length_scale: np.ndarray, nu: float) -> np.ndarray:
+    """Anisotropic Matérn correlation between the rows of A (n, d) and B (m, d)."""
+    a = A / length_scale
+    b = B / length_scale
+    d2 = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None, :] - 2.0 * a @ b.T
+    r = np.sqrt(np.maximum(d2, 0.0))
+    if nu == 0.5:
+        return np.exp(-r)
+    if nu == 1.5:
+        s = math.sqrt(3.0) * r
+        return (1.0 + s) * np.exp(-s)
+    if nu == 2.5:
+        s = math.sqrt(5.0) * r
+        return (1.0 + s + s * s / 3.0) * np.exp(-s)
+    raise SurrogateError(f"nu must be 0.5, 1.5 or 2.5, got {nu}")
+
+
+def _poly_powers(d: int, degree: int) -> np.ndarray:
+    return np.array([p for p in product(range(degree + 1), repeat=d) if sum(p) <= degree], dtype=int)
+
+
+def _poly(z: np.ndarray, powers: np.ndarray) -> np.ndarray:
+    out = np.ones(z.shape[:-1] + (len(powers),))
+    for j, p in enumerate(powers):
+        for k, e in enumerate(p):
+            if e:
+                out[..., j] *= z[..., k] ** e
+    return out
+
+
+# --------------------------------------------------------------------------- emulator
+
+
+class TransitEmulator:
+    """GP emulator of log T* plus an outcome classifier, scikit-learn style.
+
+    Parameters
+    ----------
+    nu : Matérn smoothness (0.5, 1.5, 2.5).
+    prior_mean : ``"eq21"`` (the paper's fit; the GP learns the correction) or ``"none"``.
+    n_restarts : restarts of the marginal-likelihood optimiser.
+    noise_bounds : bounds of the white-noise variance (of log T*), the oracle's
+        discretisation error.
+    snap_threshold : a passed run with T* below this is a snap-through.
+    classifier_C, classifier_degree : logistic regression strength and polynomial degree.
+    box : (lo, hi) of the features (1/G*, R*, log a*, γ*); default the training range.
+    random_state : seed of the optimiser restarts.
+    """
+
+    def __init__(self, nu: float = 2.5, prior_mean: str = "eq21", n_restarts: int = 4,
+                 noise_bounds=(1e-8, 1e-2), snap_threshold: float = 1e-3, classifier_C: float = 100.0,
+                 classifier_degree: int = 3, box=None, random_state: int = 0):
+        self.nu = nu
+        self.prior_mean = prior_mean
+        self.n_restarts = n_restarts
+        self.noise_bounds = noise_bounds
+        self.snap_threshold = snap_threshold
+        self.classifier_C = classifier_C
+        self.classifier_degree = classifier_degree
+        self.box = box
+        self.random_state = random_state
+
+    def get_params(self) -> dict:
+        return dict(nu=self.nu, prior_mean=self.prior_mean, n_restarts=self.n_restarts,
+                    noise_bounds=list(self.noise_bounds), snap_threshold=self.snap_threshold,
+                    classifier_C=self.classifier_C, classifier_degree=self.classifier_degree,
+                    box=None if self.box is None else [list(map(float, b)) for b in self.box],
+                    random_state=self.random_state)
+
+    # -- fitting -------------------------------------------------------------------
+
+    @staticmethod
+    def outcomes(T_star, status, snap_threshold: float = 1e-3) -> np.ndarray:
+        """Outcome label per run ('blocked', 'snap', 'creep', or '' for failed runs)."""
+        T = np.asarray(T_star, dtype=float)
+        st = np.asarray(status).astype(str)
+        out = np.full(st.shape, "", dtype=object)
+        out[st == "blocked"] = "blocked"
+        ok = (st == "passed") & np.isfinite(T) & (T > 0)
+        out[ok & (T < snap_threshold)] = "snap"
+        out[ok & (T >= snap_threshold)] = "creep"
+        return out
+
+    def fit(self, X, y, status=None):
+        """X: (n, 4) groups (G*, R*, a*, γ*); y: T* (NaN where not passed); status: the
+        store statuses ('passed', 'blocked', 'failed'; default all passed). Failed runs
+        are left out and counted in ``n_failed_``."""
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+
+        X = as_groups(X)
+        if X.ndim != 2:
+            raise SurrogateError("fit needs X of shape (n, 4)")
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if len(y) != len(X):
+            raise SurrogateError(f"X has {len(X)} rows but y has {len(y)}")
+        status = np.full(len(y), "passed") if status is None else np.asarray(status).astype(str)
+        lab = self.outcomes(y, status, self.snap_threshold)
+        self.n_failed_ = int(np.sum(lab == ""))
+        keep = lab != ""
+        F = features(X)
+        if self.box is None:
+            lo, hi = F[keep].min(0), F[keep].max(0)
+        else:
+            lo, hi = (np.asarray(b, dtype=float) for b in self.box)
+        span = np.where(hi > lo, hi - lo, 1.0)
+        self.box_lo_, self.box_hi_ = lo.astype(float), (lo + span).astype(float)
+        creep = lab == "creep"
+        if creep.sum() < 5:
+            raise SurrogateError(f"need at least 5 creeping (passed, T* >= {self.snap_threshold}) runs, got {creep.sum()}")
+        Z = self._scale(F[creep])
+        r = np.log(y[creep]) - prior_log_mean(X[creep], self.prior_mean)
+        self.y_offset_ = float(np.mean(r))
+        rs = r - self.y_offset_
+        var0 = max(float(np.var(rs)), 1e-6)
+        kernel = (ConstantKernel(var0, (1e-6, 1e2)) * Matern(np.full(4, 0.5), (1e-2, 1e2), nu=self.nu)
+                  + WhiteKernel(max(1e-5, self.noise_bounds[0]), tuple(self.noise_bounds)))
+        gp = GaussianProcessRegressor(kernel, alpha=1e-10, normalize_y=False, n_restarts_optimizer=self.n_restarts,
+                                      random_state=self.random_state)
+        gp.fit(Z, rs)
+        k = gp.kernel_
+        self.amplitude_ = float(k.k1.k1.constant_value)
+        self.length_scale_ = np.asarray(k.k1.k2.length_scale, dtype=float).reshape(4)
+        self.noise_ = float(k.k2.noise_level)
+        self.log_marginal_likelihood_ = float(gp.log_marginal_likelihood_value_)
+        self.X_train_ = Z
+        self.y_train_ = rs
+        self._factorise()
+        self._fit_classifier(self._scale(F[keep]), lab[keep])
+        self.n_train_ = int(creep.sum())
+        self.class_counts_ = {c: int(np.sum(lab == c)) for c in CLASSES}
+        return self
+
+    def _factorise(self):
+        K = self.amplitude_ * matern(self.X_train_, self.X_train_, self.length_scale_, self.nu)
+        K[np.diag_indices_from(K)] += self.noise_ + 1e-10
+        self.L_ = np.linalg.cholesky(K)
+        self.alpha_ = _cho_solve(self.L_, self.y_train_)
+
+    def _fit_classifier(self, Z, lab):
+        from sklearn.linear_model import LogisticRegression
+
+        self.powers_ = _poly_powers(4, self.classifier_degree)
+        P = _poly(Z, self.powers_)[:, 1:]
+        self.clf_mean_ = P.mean(0)
+        self.clf_scale_ = np.where(P.std(0) > 0, P.std(0), 1.0)
+        present = [c for c in CLASSES if np.any(lab == c)]
+        self.classes_ = np.array(present)
+        if len(present) == 1:
+            self.clf_coef_ = np.zeros((1, P.shape[1]))
+            self.clf_intercept_ = np.zeros(1)
+            return
+        m = LogisticRegression(C=self.classifier_C, max_iter=20000)
+        m.fit((P - self.clf_mean_) / self.clf_scale_, lab.astype(str))
+        order = [list(m.classes_).index(c) for c in present]
+        if len(present) == 2:  # binary: sklearn keeps one row for classes_[1]
+            coef = np.vstack([np.zeros_like(m.coef_[0]), m.coef_[0]])
+            icpt = np.array([0.0, m.intercept_[0]])
+        else:
+            coef, icpt = m.coef_, m.intercept_
+        self.clf_coef_ = np.asarray(coef)[order]
+        self.clf_intercept_ = np.asarray(icpt)[order]
+
+    # -- prediction ----------------------------------------------------------------
+
+    def _check_fitted(self):
+        if not hasattr(self, "alpha_"):
+            raise SurrogateError("this emulator is not fitted yet (call fit or load)")
+
+    def _scale(self, F):
+        return (F - self.box_lo_) / (self.box_hi_ - self.box_lo_)
+
+    def _warn_outside(self, Z, tol=1e-9):
+        out = (Z < -tol) | (Z > 1 + tol)
+        if out.any():
+            n = int(np.any(out, axis=-1).sum())
+            names = [FEATURES[k] for k in range(4) if out[..., k].any()]
+            warnings.warn(f"{n} quer{'y' if n == 1 else 'ies'} outside the trained box in {', '.join(names)}: "
+                          "the surrogate extrapolates there", ExtrapolationWarning, stacklevel=3)
+
+    def predict_log(self, X, return_std: bool = False, include_noise: bool = True):
+        """Mean (and standard deviation) of log T* of the creeping outcome, shape X.shape[:-1].
+        ``include_noise``: add the oracle's discretisation noise (for comparing with FE runs)."""
+        self._check_fitted()
+        X = as_groups(X)
+        shape = X.shape[:-1]
+        Xf = X.reshape(-1, 4)
+        Z = self._scale(features(Xf))
+        self._warn_outside(Z)
+        mean = np.empty(len(Z))
+        var = np.empty(len(Z)) if return_std else None
+        for s in range(0, len(Z), _CHUNK):
+            Ks = self.amplitude_ * matern(Z[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
+            mean[s:s + _CHUNK] = Ks @ self.alpha_
+            if return_std:
+                v = _tri_solve(self.L_, Ks.T)
+                var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+        mean += self.y_offset_ + prior_log_mean(Xf, self.prior_mean)
+        if not return_std:
+            return mean.reshape(shape)
+        if include_noise:
+            var += self.noise_
+        return mean.reshape(shape), np.sqrt(var).reshape(shape)
+
+    def predict(self, X, return_std: bool = False, include_noise: bool = True):
+        """T* of the creeping outcome: the median exp(E log T*), and with ``return_std`` the
+        log-normal standard deviation of T*."""
+        if not return_std:
+            return np.exp(self.predict_log(X))
+        m, s = self.predict_log(X, True, include_noise)
+        return np.exp(m), np.exp(m) * np.sqrt(np.expm1(s * s) * np.exp(s * s))
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Probabilities of (blocked, snap, creep), shape X.shape[:-1] + (3,)."""
+        self._check_fitted()
+        X = as_groups(X)
+        Z = self._scale(features(X))
+        return self._proba_z(Z)
+
+    def _proba_z(self, Z):
+        P = (_poly(Z, self.powers_)[..., 1:] - self.clf_mean_) / self.clf_scale_
+        logit = P @ self.clf_coef_.T + self.clf_intercept_
+        logit -= logit.max(-1, keepdims=True)
+        e = np.exp(logit)
+        p = e / e.sum(-1, keepdims=True)
+        out = np.zeros(Z.shape[:-1] + (3,))
+        for j, c in enumerate(self.classes_):
+            out[..., CLASSES.index(str(c))] = p[..., j]
+        return out
+
+    def predict_pass_proba(self, X) -> np.ndarray:
+        """Probability that the cell passes (snap or creep)."""
+        return 1.0 - self.predict_proba(X)[..., 0]
+
+    def predict_outcome(self, X) -> np.ndarray:
+        return np.array(CLASSES)[np.argmax(self.predict_proba(X), axis=-1)]
+
+    # -- dimensional front end -----------------------------------------------------
+
+    def transit_time(self, G, mu, gamma, R_min, a, R_cell=4.0, delta_P=40.0, fast: bool = False) -> dict:
+        """Dimensional prediction. G (Pa, inf = Newtonian), μ (Pa·s), γ (pN/µm), R_min, a,
+        R_cell (µm), ΔP (Pa), broadcast together. Returns T (s, creeping outcome), T_std (s),
+        p_pass, p_snap and p_blocked."""
+        from oracle.units import PN_PER_UM, UM, ParameterError, transit_groups_arrays
+
+        try:
+            (Gs, Rs, As, gs), scale = transit_groups_arrays(G, mu, np.asarray(gamma, float) * PN_PER_UM,
+                                                            np.asarray(R_min, float) * UM, np.asarray(a, float) * UM,
+                                                            np.asarray(R_cell, float) * UM, delta_P)
+        except ParameterError as exc:
+            raise SurrogateError(str(exc)) from None
+        X = np.stack([Gs, Rs, As, gs], axis=-1)
+        if fast:
+            T, sd = self.table_.predict(X, return_std=True)
+        else:
+            T, sd = self.predict(X, return_std=True)
+        p = self.predict_proba(X)
+        return dict(T=T * scale, T_std=sd * scale, p_pass=1.0 - p[..., 0], p_snap=p[..., 1], p_blocked=p[..., 0])
+
+    # -- fast path -----------------------------------------------------------------
+
+    def tabulate(self, n=(17, 17, 25, 13)):
+        """Tabulate the GP correction's mean and variance on an n-point grid per feature
+        over the box; ``self.table_.predict`` then interpolates it multilinearly."""
+        self._check_fitted()
+        axes = [np.linspace(0.0, 1.0, int(k)) for k in n]
+        Zg = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
+        mean = np.empty(len(Zg))
+        var = np.empty(len(Zg))
+        for s in range(0, len(Zg), _CHUNK):
+            Ks = self.amplitude_ * matern(Zg[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
+            mean[s:s + _CHUNK] = Ks @ self.alpha_
+            v = _tri_solve(self.L_, Ks.T)
+            var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+        shape = tuple(int(k) for k in n)
+        self.table_ = TabulatedTransit(self, mean.reshape(shape) + self.y_offset_, var.reshape(shape))
+        return self.table_
+
+    # -- persistence ---------------------------------------------------------------
+
+    _ARRAYS = ("box_lo_", "box_hi_", "length_scale_", "X_train_", "y_train_", "L_", "alpha_", "powers_",
+               "clf_mean_", "clf_scale_", "clf_coef_", "clf_intercept_")
+    _SCALARS = ("amplitude_", "noise_", "y_offset_", "log_marginal_likelihood_", "n_train_", "n_failed_")
+
+    def save(self, path, provenance: dict | None = None) -> None:
+        """Write the fitted emulator to HDF5 (arrays and attributes only), atomically."""
+        import os
+
+        import h5py
+
+        self._check_fitted()
+        tmp = f"{os.fspath(path)}.tmp{os.getpid()}"
+        try:
+            with h5py.File(tmp, "w") as f:
+                f.attrs["format"] = FORMAT
+                f.attrs["format_version"] = FORMAT_VERSION
+                f.attrs["params_json"] = json.dumps(self.get_params())
+                f.attrs["classes_json"] = json.dumps([str(c) for c in self.classes_])
+                f.attrs["class_counts_json"] = json.dumps(self.class_counts_)
+                f.attrs["provenance_json"] = json.dumps(provenance or {}, sort_keys=True)
+                for name in self._SCALARS:
+                    f.attrs[name] = getattr(self, name)
+                g = f.create_group("arrays")
+                for name in self._ARRAYS:
+                    g.create_dataset(name, data=getattr(self, name))
+                if hasattr(self, "table_"):
+                    t = f.create_group("table")
+                    t.create_dataset("mean", data=self.table_.mean, compression="gzip")
+                    t.create_dataset("var", data=self.table_.var, compression="gzip")
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(cls, path) -> "TransitEmulator":
+        import h5py
+
+        try:
+            f = h5py.File(path, "r")
+        except FileNotFoundError:
+            raise SurrogateError(f"{path}: no such surrogate file") from None
+        except OSError as exc:
+            raise SurrogateError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
+        with f:
+            if f.attrs.get("format") != FORMAT:
+                raise SurrogateError(f"{path}: not a transit surrogate (no format={FORMAT!r} attribute)")
+            if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
+                raise SurrogateError(f"{path}: unsupported surrogate format_version {f.attrs.get('format_version')}")
+            try:
+                params = json.loads(f.attrs["params_json"])
+                params["noise_bounds"] = tuple(params["noise_bounds"])
+                em = cls(**params)
+                for name in cls._SCALARS:
+                    v = f.attrs[name]
+                    setattr(em, name, int(v) if name.startswith("n_") else float(v))
+                for name in cls._ARRAYS:
+                    setattr(em, name, f["arrays"][name][()])
+                em.classes_ = np.array(json.loads(f.attrs["classes_json"]))
+                em.class_counts_ = json.loads(f.attrs["class_counts_json"])
+                em.provenance_ = json.loads(f.attrs.get("provenance_json", "{}"))
+                if "table" in f:
+                    em.table_ = TabulatedTransit(em, f["table/mean"][()], f["table/var"][()])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise SurrogateError(f"{path}: incomplete or corrupted surrogate ({exc})") from None
+        return em
+
+
+class TabulatedTransit:
+    """The GP correction's mean and variance on a regular grid over the unit box,
+    interpolated multilinearly; prior mean and classifier as in the emulator."""
+
+    def __init__(self, emulator: TransitEmulator, mean: np.ndarray, var: np.ndarray):
+        self.em = emulator
+        self.mean = np.asarray(mean, dtype=float)
+        self.var = np.asarray(var, dtype=float)
+        self.shape = self.mean.shape
+        self._flat_mean = self.mean.ravel()
+        self._flat_var = self.var.ravel()
+        self._strides = np.array([int(np.prod(self.shape[k + 1:])) for k in range(4)])
+
+    def predict_log(self, X, return_std: bool = False, include_noise: bool = True):
+        X = as_groups(X)
+        shape = X.shape[:-1]
+        Xf = X.reshape(-1, 4)
+        Z = self.em._scale(features(Xf))
+        self.em._warn_outside(Z)
+        Zc = np.clip(Z, 0.0, 1.0)
+        idx = np.zeros(len(Zc), dtype=np.int64)
+        frac = np.empty_like(Zc)
+        for k in range(4):
+            n = self.shape[k] - 1
+            u = Zc[:, k] * n
+            i = np.minimum(u.astype(np.int64), n - 1)
+            frac[:, k] = u - i
+            idx += i * self._strides[k]
+        mean = np.zeros(len(Zc))
+        var = np.zeros(len(Zc)) if return_std else None
+        for corner in product((0, 1), repeat=4):
+            w = np.ones(len(Zc))
+            off = 0
+            for k, c in enumerate(corner):
+                w *= frac[:, k] if c else 1.0 - frac[:, k]
+                off += c * self._strides[k]
+            j = idx + off
+            mean += w * self._flat_mean[j]
+            if return_std:
+                var += w * self._flat_var[j]
+        mean += prior_log_mean(Xf, self.em.prior_mean)
+        if not return_std:
+            return mean.reshape(shape)
+        if include_noise:
+            var += self.em.noise_
+        return mean.reshape(shape), np.sqrt(var).reshape(shape)
+
+    def predict(self, X, return_std: bool = False, include_noise: bool = True):
+        if not return_std:
+            return np.exp(self.predict_log(X))
+        m, s = self.predict_log(X, True, include_noise)
+        return np.exp(m), np.exp(m) * np.sqrt(np.expm1(s * s) * np.exp(s * s))
+
+
+def _cho_solve(L, b):
+    from scipy.linalg import cho_solve
+
+    return cho_solve((L, True), b)
+
+
+def _tri_solve(L, B):
+    from scipy.linalg import solve_triangular
+
+    return solve_triangular(L, B, lower=True, check_finite=False)
+
+
+def load_training_data(store_path, experiment: str = "transit"):
+    """(X, T*, status) from a sample store: X columns (G*, R*, a*, γ*)."""
+    from oracle.store import SampleStore, StoreError
+
+    try:
+        with SampleStore(store_path) as st:
+            tab = st.table(experiment)
+    except StoreError as exc:
+        raise SurrogateError(str(exc)) from None
+    if len(tab.get("status", [])) == 0:
+        raise SurrogateError(f"{store_path}: no {experiment} runs")
+    inv = tab["in.inv_G_star"]
+    with np.errstate(divide="ignore"):
+        G = np.where(inv == 0, np.inf, 1.0 / inv)
+    X = np.stack([G, tab["in.R_star"], tab["in.a_star"], tab["in.gamma_star"]], axis=-1)
+    T = tab.get("out.T_star", np.full(len(G), np.nan))
+    return X, np.asarray(T, float), tab["status"]

@@ -1,0 +1,162 @@
+"""The transit-time emulator: fit/predict on a known synthetic law, outcome classifier,
+save/load bit for bit, the tabulated fast path, the dimensional front end, bad input."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from oracle.campaign import TRANSIT_BOX, box_design
+from surrogate.baseline import eq21
+from surrogate.transit import (CLASSES, ExtrapolationWarning, SurrogateError, TransitEmulator, features)
+
+
+BOX = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
+
+
+def synthetic(X):
+    """A smooth law with a γ* effect the prior mean lacks, a snap region and a blocked corner."""
+    G, R, a, g = X.T
+    T = eq21(G, R, a) * (1.0 + 0.8 * g) * np.exp(0.05 * np.sin(3 * R) * np.log(a))
+    status = np.full(len(X), "passed", dtype=object)
+    snap = (G < 3.0) & (a > 12.0)
+    T = np.where(snap, 1e-7, T)
+    blocked = (R < 0.55) & (g > 0.6) & (a < 2.0)
+    status[blocked] = "blocked"
+    T = np.where(blocked, np.nan, T)
+    return T, status.astype(str)
+
+
+def design(n, seed, kind="sobol"):
+    pts = box_design(n, kind, TRANSIT_BOX, seed=seed)
+    inv = np.array([p["inv_G_star"] for p in pts])
+    G = np.where(inv == 0, np.inf, 1.0 / np.maximum(inv, 1e-300))
+    return np.stack([G, [p["R_star"] for p in pts], [p["a_star"] for p in pts], [p["gamma_star"] for p in pts]], -1)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    X = design(256, 1)
+    X[:16, 0] = np.inf  # Newtonian points
+    T, st = synthetic(X)
+    st[5] = "failed"
+    em = TransitEmulator(n_restarts=1, box=BOX).fit(X, T, st)
+    return em, X, T, st
+
+
+def test_fit_recovers_a_known_law(fitted):
+    em, X, T, st = fitted
+    assert em.n_failed_ == 1 and em.class_counts_["snap"] > 0 and em.class_counts_["blocked"] > 0
+    Xt = design(200, 7, "lhs")
+    Tt, stt = synthetic(Xt)
+    lab = TransitEmulator.outcomes(Tt, stt)
+    creep = lab == "creep"
+    # keep away from the snap and blocked boundaries for the accuracy check
+    far = creep & ~((Xt[:, 0] < 4) & (Xt[:, 2] > 8)) & ~((Xt[:, 1] < 0.6) & (Xt[:, 3] > 0.5) & (Xt[:, 2] < 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExtrapolationWarning)
+        m, s = em.predict_log(Xt[far], return_std=True)
+        rel = np.abs(np.exp(m) / Tt[far] - 1)
+        assert np.median(rel) < 0.01 and np.percentile(rel, 95) < 0.04
+        z = np.abs(m - np.log(Tt[far])) / s
+        assert np.mean(z < 1.96) > 0.85  # honest error bars on a noise-free law
+        acc = np.mean(em.predict_outcome(Xt) == lab)
+        assert acc > 0.9
+    # Eq. 21 alone misses the γ* effect by far more
+    assert np.sqrt(np.mean((m - np.log(Tt[far])) ** 2)) < 0.2 * np.sqrt(
+        np.mean((np.log(eq21(*Xt[far, :3].T)) - np.log(Tt[far])) ** 2))
+
+
+def test_shapes_and_probabilities(fitted):
+    em = fitted[0]
+    X = np.array([[8.0, 0.7, 3.0, 0.3], [np.inf, 0.6, 20.0, 0.2]])
+    grid = np.broadcast_to(X, (3, 5, 2, 4))
+    m = em.predict(grid)
+    assert m.shape == (3, 5, 2)
+    mean, sd = em.predict(grid, return_std=True)
+    assert np.all(sd > 0) and np.allclose(mean, m)
+    p = em.predict_proba(grid)
+    assert p.shape == (3, 5, 2, 3) and np.allclose(p.sum(-1), 1.0)
+    assert em.predict(X[0]).shape == ()
+    assert list(CLASSES) == ["blocked", "snap", "creep"]
+
+
+def test_save_load_bit_for_bit(fitted, tmp_path):
+    em = fitted[0]
+    em.tabulate((5, 5, 7, 4))
+    path = tmp_path / "s.h5"
+    em.save(path, provenance=dict(store="synthetic"))
+    back = TransitEmulator.load(path)
+    X = design(64, 3, "lhs")
+    for a, b in ((em.predict_log(X, True), back.predict_log(X, True)),
+                 (em.predict_proba(X), back.predict_proba(X)),
+                 (em.table_.predict_log(X, True), back.table_.predict_log(X, True))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert back.provenance_ == dict(store="synthetic")
+    import h5py
+
+    with h5py.File(path) as f:  # arrays and attributes only: nothing that unpickles
+        assert all(f["arrays"][k].dtype.kind in "fi" for k in f["arrays"])
+
+
+def test_tabulated_path_matches_exact_inside_the_box(fitted):
+    em = fitted[0]
+    tab = em.tabulate((9, 9, 13, 7))
+    X = design(300, 11, "lhs")
+    m, s = em.predict_log(X, True)
+    mt, st = tab.predict_log(X, True)
+    # multilinear interpolation error (log T*) far below the 1 % accuracy the surrogate aims at
+    assert np.percentile(np.abs(mt - m), 99) < 2e-3
+    assert np.all(st > 0) and np.percentile(np.abs(st / s - 1), 90) < 0.2
+
+
+def test_dimensional_front_end(fitted):
+    em = fitted[0]
+    out = em.transit_time(G=np.array([185.0, 1350.0]), mu=np.array([30.8, 225.0]), gamma=31.0, R_min=2.75, a=5.0,
+                          R_cell=4.0, delta_P=40.0)
+    X = np.array([[185 / 40, 2.75 / 4, 5 / 4, 31e-6 / (40 * 2.75e-6)], [1350 / 40, 2.75 / 4, 5 / 4, 31e-6 / (40 * 2.75e-6)]])
+    np.testing.assert_allclose(out["T"], em.predict(X) * np.array([30.8, 225.0]) / 40, rtol=1e-12)
+    assert out["T"].shape == (2,) and np.all(out["T_std"] > 0) and np.all((0 <= out["p_pass"]) & (out["p_pass"] <= 1))
+    with pytest.raises(SurrogateError, match="mu"):
+        em.transit_time(G=185.0, mu=-1.0, gamma=31.0, R_min=2.75, a=5.0)
+
+
+def test_extrapolation_warning(fitted):
+    em = fitted[0]
+    with pytest.warns(ExtrapolationWarning, match="a_star"):
+        em.predict(np.array([8.0, 0.7, 500.0, 0.3]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        em.predict(np.array([8.0, 0.7, 3.0, 0.3]))
+
+
+@pytest.mark.parametrize("bad,match", [([8.0, 0.7, 3.0, math.nan], "NaN"), ([8.0, 1.0, 3.0, 0.3], "R\\*"),
+                                       ([8.0, 1.2, 3.0, 0.3], "R\\*"), ([8.0, 0.7, -1.0, 0.3], "a\\*"),
+                                       ([0.0, 0.7, 3.0, 0.3], "G\\*"), ([8.0, 0.7, 3.0], "shape"),
+                                       ([8.0, 0.7, 3.0, -0.1], "gamma")])
+def test_bad_inputs(fitted, bad, match):
+    with pytest.raises(SurrogateError, match=match):
+        fitted[0].predict(np.array(bad))
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(SurrogateError, match="no such"):
+        TransitEmulator.load(tmp_path / "missing.h5")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    with pytest.raises(SurrogateError, match="HDF5"):
+        TransitEmulator.load(junk)
+    import h5py
+
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f.attrs["format"] = "something else"
+    with pytest.raises(SurrogateError, match="not a transit surrogate"):
+        TransitEmulator.load(tmp_path / "other.h5")
+    with pytest.raises(SurrogateError, match="not fitted"):
+        TransitEmulator().predict(np.array([8.0, 0.7, 3.0, 0.3]))
+
+
+def test_features_transform():
+    F = features(np.array([[np.inf, 0.6, math.e, 0.2], [4.0, 0.7, 1.0, 0.3]]))
+    np.testing.assert_allclose(F, [[0.0, 0.6, 1.0, 0.2], [0.25, 0.7, 0.0, 0.3]])
