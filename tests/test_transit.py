@@ -125,10 +125,11 @@ def test_soft_cell_snaps_through_under_a_sudden_load_and_not_under_a_ramp():
     ramped = run_transit(g, "coarse", load_ramp=2.0)
     assert ramped.status == "passed", ramped.reason
     assert 0.5 < ramped.T_star < 2.0
-    # under the sudden full load it passes at once (default resolution) or, at coarse
-    # resolution, the step collapses: either way no finite viscous transit time
+    # under the sudden full load it moves at 1e3-1e7 ΔP R/μ and passes in T* < 1e-3; at
+    # coarse resolution the step collapses in that motion, which the snap rule reports
     sudden = run_transit(g, "coarse")
-    assert sudden.status == "failed" or sudden.T_star < 1e-3
+    assert sudden.status == "passed" and sudden.T_star < 1e-3
+    assert sudden.reason.startswith("elastic snap-through")
     with pytest.raises(ParameterError):
         run_transit(g, "coarse", load_ramp=-1.0)
 
@@ -139,3 +140,4 @@ def test_wall_clock_budget_fails_the_run_with_its_reason(monkeypatch):
     monkeypatch.setattr(solver, "DEFAULT_WALL_BUDGET", 0.0)
     r = run_transit(TransitGroups(REF["R"], REF["a"], REF["g"]), "coarse")
     assert r.status == "failed" and "wall-clock budget" in r.reason
+

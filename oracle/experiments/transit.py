@@ -155,11 +155,20 @@ def run_transit(
     cfl_boost: float = 3.0,
     boost_onset: float = 4.0,
     load_ramp: float = 0.0,
+    snap_speed: float = 1.0e3,
 ) -> TransitResult:
     """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups.
     ``load_ramp`` (in T* units, default 0 = the paper's sudden load at first contact)
     raises ΔP linearly from 0; it matters for soft Maxwell cells (G* ≲ 4), which pass at
-    once under a sudden full load (docs/validation/transit_maxwell.md)."""
+    once under a sudden full load (docs/validation/transit_maxwell.md).
+
+    Snap-through: a soft cell that loses elastic equilibrium under the load moves at
+    10³-10⁵ ΔP R_cell/μ (a creeping cell at O(1-10)), and the time step can collapse in
+    that motion before the contact ring reaches the throat. A run whose time step
+    collapses while its surface moves faster than ``snap_speed`` (units ΔP R_cell/μ) is
+    reported ``passed`` with T* the time reached and a reason that starts "elastic
+    snap-through", so it is never mistaken for a creeping passage (the surrogate's
+    ``snap`` outcome: T* below its threshold)."""
     t_wall = time.perf_counter()
     if isinstance(params, TransitGroups):
         params = transit_to_si(params)
@@ -235,6 +244,13 @@ def run_transit(
     except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
         return _failed(params, groups, res, t_wall, f"{type(exc).__name__}: {exc}")
     h = log.arrays()
+    if decision.status == "failed" and len(h["t"]) > 1 and h["max_speed"][-1] > snap_speed:
+        decision = Decision(
+            True, "passed",
+            f"elastic snap-through: the time step collapsed ({decision.reason}) while the surface moved at "
+            f"{h['max_speed'][-1]:.3g} ΔP R/μ (> {snap_speed:g}) at t*={h['t'][-1]:.3g}, front at "
+            f"z={h['z_front'][-1]:.3f} R_cell; T* is the time reached",
+        )
     T_s = h["t"][-1]  # scaled = T*
     if decision.status == "passed":
         # the rule fired between the last two steps: interpolate the crossing of z = 0
