@@ -8,6 +8,11 @@
     transit sample --design sobol --n 300 --store runs.h5 [--workers 2 | --scheduler ADDR]
     transit store info FILE
     transit store export FILE --csv out.csv
+    transit surrogate fit --store data/transit_train.h5 --out data/transit_surrogate.h5
+    transit surrogate predict --surrogate FILE --R-star 0.7 --a-star 5 --gamma-star 0.3 [--G-star 8]
+    transit surrogate validate --surrogate FILE --store data/transit_test.h5 [--json]
+    transit surrogate sobol --surrogate FILE
+    transit learn --store runs.h5 --budget 100 --batch 4
 
 Bad input prints one line ``transit: error: ...`` on stderr and exits with status 2;
 nothing is written to any store.
@@ -266,7 +271,7 @@ def _check_store_writable(path: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="transit", description="Neutrophil transit toolkit (after Bathe et al. 2002).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store}")
+    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn}")
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
@@ -348,10 +353,16 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--csv", required=True, help="output CSV path ('-' for stdout)")
     pe.add_argument("--experiment", help="only this experiment")
     pe.set_defaults(func=cmd_store_export)
+
+    from surrogate.cli import add_parsers
+
+    add_parsers(sub, lambda fn: (lambda args: fn(args, _emit, CLIError)), _float)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    from surrogate.transit import SurrogateError
+
     from .store import StoreError
     from .units import ParameterError
 
@@ -361,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"transit: error: unknown resolution {args.resolution!r} (choose coarse, default or fine)\n")
     try:
         return int(args.func(args))
-    except (ParameterError, StoreError, CLIError) as exc:
+    except (ParameterError, StoreError, CLIError, SurrogateError) as exc:
         sys.stderr.write(f"transit: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

@@ -23,13 +23,6 @@ import numpy as np
 from .transit import FEATURES, TransitEmulator, matern, prior_log_mean
 
 
-def _groups_from_unit(em: TransitEmulator, U: np.ndarray) -> np.ndarray:
-    F = em.box_lo_ + U * (em.box_hi_ - em.box_lo_)
-    with np.errstate(divide="ignore"):
-        G = np.where(F[:, 0] <= 0, np.inf, 1.0 / np.maximum(F[:, 0], 1e-300))
-    return np.stack([G, F[:, 1], np.exp(F[:, 2]), F[:, 3]], axis=-1)
-
-
 def _indices(fA, fB, fAB):
     """fA, fB (..., N), fAB (..., d, N) → S1, ST (..., d)."""
     f_all = np.concatenate([fA, fB], axis=-1)
@@ -57,8 +50,8 @@ def sobol_indices(em: TransitEmulator, n_base: int = 512, n_draws: int = 200, se
         ABi[:, i] = B[:, i]
         ABs.append(ABi)
     U = np.vstack([A, B] + ABs)  # ((d + 2) N, d)
-    X = _groups_from_unit(em, U)
-    Z = em._scale(np.stack([np.where(np.isinf(X[:, 0]), 0.0, 1.0 / X[:, 0]), X[:, 1], np.log(X[:, 2]), X[:, 3]], -1))
+    X = em.groups_from_unit(U)
+    Z = U
     Ks = em.amplitude_ * matern(Z, em.X_train_, em.length_scale_, em.nu)
     mean = Ks @ em.alpha_ + em.y_offset_ + prior_log_mean(X, em.prior_mean)
     from scipy.linalg import solve_triangular

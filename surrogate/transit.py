@@ -184,10 +184,19 @@ class TransitEmulator:
         out[ok & (T >= snap_threshold)] = "creep"
         return out
 
-    def fit(self, X, y, status=None):
+    def groups_from_unit(self, U) -> np.ndarray:
+        """Points of the unit box (..., 4) → groups (G*, R*, a*, γ*) (1/G* = 0: G* = inf)."""
+        U = np.asarray(U, dtype=float)
+        F = self.box_lo_ + U * (self.box_hi_ - self.box_lo_)
+        with np.errstate(divide="ignore"):
+            G = np.where(F[..., 0] <= 0, np.inf, 1.0 / np.maximum(F[..., 0], 1e-300))
+        return np.stack([G, F[..., 1], np.exp(F[..., 2]), F[..., 3]], axis=-1)
+
+    def fit(self, X, y, status=None, keep_hyperparameters: bool = False):
         """X: (n, 4) groups (G*, R*, a*, γ*); y: T* (NaN where not passed); status: the
         store statuses ('passed', 'blocked', 'failed'; default all passed). Failed runs
-        are left out and counted in ``n_failed_``."""
+        are left out and counted in ``n_failed_``. ``keep_hyperparameters``: condition on
+        the new data with the fitted kernel (no optimisation; for cheap updates)."""
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
 
@@ -215,6 +224,14 @@ class TransitEmulator:
         r = np.log(y[creep]) - prior_log_mean(X[creep], self.prior_mean)
         self.y_offset_ = float(np.mean(r))
         rs = r - self.y_offset_
+        if keep_hyperparameters:
+            self._check_fitted()
+            self.X_train_, self.y_train_ = Z, rs
+            self._factorise()
+            self._fit_classifier(self._scale(F[keep]), lab[keep])
+            self.n_train_ = int(creep.sum())
+            self.class_counts_ = {c: int(np.sum(lab == c)) for c in CLASSES}
+            return self
         var0 = max(float(np.var(rs)), 1e-6)
         kernel = (ConstantKernel(var0, (1e-6, 1e2)) * Matern(np.full(4, 0.5), (1e-2, 1e2), nu=self.nu)
                   + WhiteKernel(max(1e-5, self.noise_bounds[0]), tuple(self.noise_bounds)))

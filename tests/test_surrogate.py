@@ -160,3 +160,68 @@ def test_bad_files(tmp_path):
 def test_features_transform():
     F = features(np.array([[np.inf, 0.6, math.e, 0.2], [4.0, 0.7, 1.0, 0.3]]))
     np.testing.assert_allclose(F, [[0.0, 0.6, 1.0, 0.2], [0.25, 0.7, 0.0, 0.3]])
+
+
+def _synthetic_store(path, X, seed=0):
+    from oracle.store import RunRecord, SampleStore
+
+    T, st = synthetic(X)
+    with SampleStore(path, "a") as s:
+        for x, t, status in zip(X, T, st):
+            inputs = dict(R_star=float(x[1]), a_star=float(x[2]), gamma_star=float(x[3]),
+                          inv_G_star=0.0 if np.isinf(x[0]) else float(1 / x[0]))
+            s.append(RunRecord("transit", inputs, dict(T_star=float(t)), {}, str(status), "", "synthetic", {}, 0.0))
+
+
+def test_cli_fit_predict_validate_sobol(tmp_path, capsys):
+    import json
+
+    from oracle.cli import main
+    from test_cli import assert_cli_error, run_cli
+
+    train, test, sur = tmp_path / "tr.h5", tmp_path / "te.h5", tmp_path / "s.h5"
+    Xtr = design(160, 1)
+    Xtr[:8, 0] = np.inf
+    _synthetic_store(train, Xtr)
+    _synthetic_store(test, design(60, 5, "lhs"))
+    assert main(["surrogate", "fit", "--store", str(train), "--out", str(sur), "--restarts", "0",
+                 "--table", "5,5,7,4", "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit["n_runs"] == 160 and fit["classes"]["snap"] > 0
+    assert main(["surrogate", "validate", "--surrogate", str(sur), "--store", str(test), "--json"]) == 0
+    v = json.loads(capsys.readouterr().out)
+    for k in ("median_rel_err", "p95_rel_err", "rms_log_err", "eq21_rms_log_err", "coverage95", "classifier_accuracy"):
+        assert k in v
+    assert v["rms_log_err"] < v["eq21_rms_log_err"]
+    assert main(["surrogate", "predict", "--surrogate", str(sur), "--R-star", "0.7", "--a-star", "5",
+                 "--gamma-star", "0.3", "--G-star", "20", "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    assert p["T_star_95"][0] < p["T_star"] < p["T_star_95"][1] and 0 <= p["p_pass"] <= 1
+    assert main(["surrogate", "sobol", "--surrogate", str(sur), "--n", "64", "--draws", "20", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert set(s["indices"]) == {"inv_G_star", "R_star", "log_a_star", "gamma_star"}
+    # bad input: clear one-line errors, exit 2
+    assert_cli_error(*run_cli("surrogate", "predict", "--surrogate", str(sur), "--R-star", "1.2", "--a-star", "5",
+                              "--gamma-star", "0.3"))
+    assert_cli_error(*run_cli("surrogate", "validate", "--surrogate", str(tmp_path / "none.h5"), "--store", str(test)))
+    assert_cli_error(*run_cli("surrogate", "fit", "--store", str(train), "--out", str(tmp_path / "x.h5"),
+                              "--table", "3,3"))
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_sobol_indices_of_a_known_additive_law():
+    """log T* = 1.0 u_R + 0.5 u_a on the unit box (u uniform): S1 = ST = 0.8 and 0.2 for R*
+    and log a*, 0 for the others."""
+    from surrogate.sensitivity import sobol_indices
+
+    U = np.random.default_rng(0).random((120, 4))
+    em0 = TransitEmulator(box=BOX, prior_mean="none")
+    em0.box_lo_, em0.box_hi_ = np.array(BOX[0], float), np.array(BOX[1], float)
+    X = em0.groups_from_unit(U)
+    T = np.exp(1.0 * U[:, 1] + 0.5 * U[:, 2])
+    em = TransitEmulator(box=BOX, prior_mean="none", n_restarts=0).fit(X, T)
+    out = sobol_indices(em, n_base=256, n_draws=50)["indices"]
+    assert out["R_star"]["S1"] == pytest.approx(0.8, abs=0.05) and out["R_star"]["ST"] == pytest.approx(0.8, abs=0.05)
+    assert out["log_a_star"]["S1"] == pytest.approx(0.2, abs=0.05)
+    assert abs(out["gamma_star"]["ST"]) < 0.03 and abs(out["inv_G_star"]["ST"]) < 0.03
+    assert out["R_star"]["S1_lo"] <= out["R_star"]["S1"] <= out["R_star"]["S1_hi"]

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
