@@ -13,6 +13,7 @@
     transit surrogate validate --surrogate FILE --store data/transit_test.h5 [--json]
     transit surrogate sobol --surrogate FILE
     transit learn --store runs.h5 --budget 100 --batch 4
+    transit calibrate --data data/measured/worthen1989_stiffness.csv --model paper --out DIR
 
 Bad input prints one line ``transit: error: ...`` on stderr and exits with status 2;
 nothing is written to any store.
@@ -271,7 +272,7 @@ def _check_store_writable(path: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="transit", description="Neutrophil transit toolkit (after Bathe et al. 2002).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn}")
+    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn,calibrate}")
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
@@ -354,13 +355,17 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--experiment", help="only this experiment")
     pe.set_defaults(func=cmd_store_export)
 
-    from surrogate.cli import add_parsers
+    from inference.cli import add_parsers as add_inference
+    from surrogate.cli import add_parsers as add_surrogate
 
-    add_parsers(sub, lambda fn: (lambda args: fn(args, _emit, CLIError)), _float)
+    wrap = lambda fn: (lambda args: fn(args, _emit, CLIError))  # noqa: E731
+    add_surrogate(sub, wrap, _float)
+    add_inference(sub, wrap)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    from inference.data import DataError
     from surrogate.transit import SurrogateError
 
     from .store import StoreError
@@ -372,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"transit: error: unknown resolution {args.resolution!r} (choose coarse, default or fine)\n")
     try:
         return int(args.func(args))
-    except (ParameterError, StoreError, CLIError, SurrogateError) as exc:
+    except (ParameterError, StoreError, CLIError, SurrogateError, DataError) as exc:
         sys.stderr.write(f"transit: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

@@ -47,12 +47,7 @@ FORMAT_VERSION = 1
 _CHUNK = 20000
 
 
-class SurrogateError(ValueError):
-    """Bad input to, or a bad file for, a surrogate (one clear line)."""
-
-
-class ExtrapolationWarning(UserWarning):
-    """A query lies outside the box the surrogate was trained on."""
+from .transit_errors import ExtrapolationWarning, SurrogateError  # noqa: E402,F401  (re-exported)
 
 
 # --------------------------------------------------------------------------- inputs
@@ -404,49 +399,27 @@ class TransitEmulator:
 
     def save(self, path, provenance: dict | None = None) -> None:
         """Write the fitted emulator to HDF5 (arrays and attributes only), atomically."""
-        import os
-
-        import h5py
+        from ._h5 import atomic_file
 
         self._check_fitted()
-        tmp = f"{os.fspath(path)}.tmp{os.getpid()}"
-        try:
-            with h5py.File(tmp, "w") as f:
-                f.attrs["format"] = FORMAT
-                f.attrs["format_version"] = FORMAT_VERSION
-                f.attrs["params_json"] = json.dumps(self.get_params())
-                f.attrs["classes_json"] = json.dumps([str(c) for c in self.classes_])
-                f.attrs["class_counts_json"] = json.dumps(self.class_counts_)
-                f.attrs["provenance_json"] = json.dumps(provenance or {}, sort_keys=True)
-                for name in self._SCALARS:
-                    f.attrs[name] = getattr(self, name)
-                g = f.create_group("arrays")
-                for name in self._ARRAYS:
-                    g.create_dataset(name, data=getattr(self, name))
-                if hasattr(self, "table_"):
-                    t = f.create_group("table")
-                    t.create_dataset("mean", data=self.table_.mean, compression="gzip")
-                    t.create_dataset("var", data=self.table_.var, compression="gzip")
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        with atomic_file(path, FORMAT, FORMAT_VERSION, self.get_params(), provenance) as f:
+            f.attrs["classes_json"] = json.dumps([str(c) for c in self.classes_])
+            f.attrs["class_counts_json"] = json.dumps(self.class_counts_)
+            for name in self._SCALARS:
+                f.attrs[name] = getattr(self, name)
+            g = f.create_group("arrays")
+            for name in self._ARRAYS:
+                g.create_dataset(name, data=getattr(self, name))
+            if hasattr(self, "table_"):
+                t = f.create_group("table")
+                t.create_dataset("mean", data=self.table_.mean, compression="gzip")
+                t.create_dataset("var", data=self.table_.var, compression="gzip")
 
     @classmethod
     def load(cls, path) -> "TransitEmulator":
-        import h5py
+        from ._h5 import open_checked
 
-        try:
-            f = h5py.File(path, "r")
-        except FileNotFoundError:
-            raise SurrogateError(f"{path}: no such surrogate file") from None
-        except OSError as exc:
-            raise SurrogateError(f"{path}: not a readable HDF5 file ({' '.join(str(exc).split())})") from None
-        with f:
-            if f.attrs.get("format") != FORMAT:
-                raise SurrogateError(f"{path}: not a transit surrogate (no format={FORMAT!r} attribute)")
-            if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
-                raise SurrogateError(f"{path}: unsupported surrogate format_version {f.attrs.get('format_version')}")
+        with open_checked(path, FORMAT, FORMAT_VERSION, "transit surrogate") as f:
             try:
                 params = json.loads(f.attrs["params_json"])
                 params["noise_bounds"] = tuple(params["noise_bounds"])

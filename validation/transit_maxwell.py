@@ -38,7 +38,7 @@ GS = (2.0, 4.0, 8.0, 20.0, 80.0)
 SNAP = 1e-4  # T* below this: elastic snap-through (see the notes the report writes)
 NOTES = [
     "",
-    "Notes (measured, oracle 0.2.0):",
+    "Notes (measured; oracle 0.2.0 unless marked 0.3):",
     "- \"snap\": the cell passed within T* < 1e-4. The load ΔP is applied at first contact; a soft cell "
     "(G* ≤ 4) then deforms elastically by O(R_cell/G*) at once, and where that alone is enough to pass (a* ≥ 10) "
     "the transit takes no viscous time: the Maxwell model's answer to a suddenly applied load. Checked at "
@@ -46,17 +46,18 @@ NOTES = [
     "a* = 10 the cell then passes at T* = 1.02 (G* = 2) and 1.23 (G* = 4), i.e. once the load has reached 51 % "
     "and 62 % of ΔP, where the full load passes it at once. A load that builds up as the cell enters (viscous "
     "plasma) is the physical case; these entries depend on the loading history. The sudden full load on "
-    "a soft cell is also numerically fragile: at coarse resolution the same G* = 2 case fails (time step "
-    "collapse) instead of snapping through.",
+    "a soft cell is also numerically fragile: at coarse resolution the time step of the same G* = 2 case "
+    "collapses in the fast motion (1e7 ΔP R/μ); since 0.3.1 such a run is reported as an elastic snap-through "
+    "(passed, T* the time reached) instead of failed (`run_transit(snap_speed=1e3)`).",
     "- Convection of the stress: the table uses the split update (stress convected with the step's own F after "
     "the solve, `Resolution.convect = \"post\"`). With F predicted from the previous step inside the solve "
     "(\"lagged\") R* = 0.75, a* = 2.19, G* = 2 failed (time step collapse: the velocity grew without bound near "
     "the elastic limit); at G* = 8 the two schemes differ by 0.5–0.8 % in T*.",
-    "- The Maxwell path moves the mesh with the material and the Newtonian path moves surface nodes normally; "
-    "at G* = 1e4 (λ* = 1e-4) the two differ: R* = 0.75, a* = 44.2 gives T* = 0.2786 against the Newtonian "
-    "0.2921 (−4.6 %), coarse R* = 0.75, a* = 2.19 gives 1.319 against 1.366 (−3.5 %). The Newtonian path "
-    "converges to a value ~3 % below its default (first order in h, transit_newtonian_discussion.md), so "
-    "the Maxwell path is not necessarily the less accurate; the \"Newtonian\" column is the Newtonian path.",
+    "- 0.3: both paths now move the surface with the material (`Resolution.mesh_motion = \"lagrangian\"`), and "
+    "they agree in the limit: at R* = 0.75, a* = 44.2, G* = 1e4 gives T* = 0.2786 and the Newtonian run 0.2789 "
+    "(0.1 %). In 0.2 the Newtonian path moved surface nodes normally and gave 0.2921 (+4.6 %); that path was "
+    "first order in h (transit_newtonian_discussion.md), the Lagrangian one changes T* by -0.04 to +0.10 % "
+    "under h/2 (transit_newtonian.md).",
     "- At R* = 0.75, a* = 44.2, T* keeps rising with G*: 0.2039 (20), 0.2541 (80), 0.2711 (320), 0.2761 (1000), "
     "0.2786 (1e4); the plateau the paper reports above G* ≈ 20 is reached at small a* and R* only.",
 ]

@@ -1,0 +1,45 @@
+"""``transit calibrate``: Bayesian calibration of (G, μ, γ) per fMLP level (attached to the
+one ``transit`` entry point by ``oracle.cli``)."""
+
+from __future__ import annotations
+
+
+def cmd_calibrate(args, emit, CLIError):
+    from .calibrate import calibrate
+
+    s = calibrate(args.data, args.model, args.out, emulator=args.emulator, tensions=args.tensions,
+                  nwalkers=args.walkers, max_steps=args.max_steps, check_every=args.check_every, seed=args.seed,
+                  figures=not args.no_figures)
+    lines = [f"{args.out}: model '{args.model}', {s['mcmc']['n_steps']} steps x {s['mcmc']['nwalkers']} walkers, "
+             f"acceptance {s['mcmc']['acceptance_fraction']:.2f}, {s['mcmc']['gate']}"]
+    for row in s["levels"]:
+        g, m, t = row["G_Pa"], row["mu_Pa_s"], row["gamma_pN_per_um"]
+        lines.append(f"  {row['fmlp_M']:g} M: G {g['median']:.4g} [{g['lo95']:.4g}, {g['hi95']:.4g}] Pa, "
+                     f"mu {m['median']:.4g} [{m['lo95']:.4g}, {m['hi95']:.4g}] Pa s, "
+                     f"gamma {t['median']:.3g} [{t['lo95']:.3g}, {t['hi95']:.3g}] pN/um")
+        if "fold_G" in row:
+            f = row["fold_G"]
+            lines.append(f"      fold change of G {f['median']:.3g} [{f['lo95']:.3g}, {f['hi95']:.3g}]")
+    if not s["converged"]:
+        lines.append("  WARNING: the chain did not pass the convergence gate; the intervals above are not reliable")
+    emit(s, args.json, lines)
+    return 0 if s["converged"] else 1
+
+
+def add_parsers(sub, wrap):
+    pc = sub.add_parser("calibrate", help="posterior of G, mu, gamma per fMLP level from indentation data (emcee)")
+    pc.add_argument("--data", action="append", required=True,
+                    help="stiffness or force-curve CSV under data/measured/ (repeatable)")
+    pc.add_argument("--model", choices=["paper", "shared", "free"], default="paper",
+                    help="paper: lambda = 1/6 s and gamma = 31 pN/um fixed; shared: lambda, gamma shared and free; "
+                         "free: G, mu, gamma per level")
+    pc.add_argument("--out", required=True, help="output directory")
+    pc.add_argument("--emulator", help="indentation emulator (default data/indent_emulator.h5)")
+    pc.add_argument("--tensions", help="literature tensions for the gamma prior (default data/measured/cortical_tension.csv)")
+    pc.add_argument("--walkers", type=int, default=32)
+    pc.add_argument("--max-steps", type=int, default=20000)
+    pc.add_argument("--check-every", type=int, default=1000)
+    pc.add_argument("--seed", type=int, default=0)
+    pc.add_argument("--no-figures", action="store_true")
+    pc.add_argument("--json", action="store_true")
+    pc.set_defaults(func=wrap(cmd_calibrate))

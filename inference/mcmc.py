@@ -1,0 +1,165 @@
+"""emcee runs with an HDF5 backend (resumable), a convergence gate, and burn-in and
+thinning derived from the integrated autocorrelation time τ.
+
+Gate (emcee's own recommendation): the chain is at least ``factor`` (50) × max τ long
+and τ changed by less than ``rtol`` (1 %) between the last two checks. A run samples in
+chunks of ``check_every`` steps until the gate passes or ``max_steps`` is reached; an
+unconverged result says so (``converged = False``) and everything downstream repeats it.
+Burn-in = 2 max τ, thinning = max(1, min τ / 2).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def convergence_gate(tau_history: list, n_steps: int, factor: float = 50.0, rtol: float = 0.01) -> tuple[bool, str]:
+    """(passed, why) from the τ estimates at the checks so far and the chain length."""
+    if not tau_history:
+        return False, "no autocorrelation estimate yet"
+    tau = np.asarray(tau_history[-1], float)
+    if not np.all(np.isfinite(tau)):
+        return False, "autocorrelation time not finite"
+    if n_steps < factor * tau.max():
+        return False, f"chain of {n_steps} steps < {factor:g} x max tau = {factor * tau.max():.0f}"
+    if len(tau_history) < 2:
+        return False, "tau not yet checked for stability (one estimate)"
+    prev = np.asarray(tau_history[-2], float)
+    change = float(np.max(np.abs(tau - prev) / tau))
+    if change >= rtol:
+        return False, f"tau still changing by {100 * change:.1f} % between checks (>= {100 * rtol:g} %)"
+    return True, f"{n_steps} steps >= {factor:g} x max tau ({tau.max():.1f}); tau stable to {100 * change:.2f} %"
+
+
+@dataclass
+class MCMCResult:
+    samples: np.ndarray  # (n, ndim) after burn-in and thinning
+    log_prob: np.ndarray
+    tau: np.ndarray
+    n_steps: int
+    nwalkers: int
+    burn: int
+    thin: int
+    acceptance: float
+    converged: bool
+    gate: str
+    names: list = field(default_factory=list)
+    path: str = ""
+
+    def summary(self) -> dict:
+        return dict(n_steps=self.n_steps, nwalkers=self.nwalkers, tau=self.tau.tolist(), burn=self.burn, thin=self.thin,
+                    n_samples=int(len(self.samples)), acceptance_fraction=self.acceptance, converged=self.converged,
+                    gate=self.gate, backend=self.path)
+
+
+def _start(model, nwalkers, rng):
+    """Walkers in a small ball around the maximum a posteriori point."""
+    from scipy.optimize import minimize
+
+    x0 = model.reference_theta()
+    f = lambda th: -float(model.log_prob(th[None, :])[0])  # noqa: E731
+    best = x0
+    for trial in range(8):
+        start = x0 if trial == 0 else x0 + 0.3 * rng.standard_normal(len(x0))
+        if not np.isfinite(f(start)):
+            continue
+        r = minimize(f, start, method="Nelder-Mead", options=dict(maxiter=4000, xatol=1e-6, fatol=1e-8))
+        if np.isfinite(r.fun) and (not np.isfinite(f(best)) or r.fun < f(best)):
+            best = r.x
+    if not np.isfinite(f(best)):
+        raise RuntimeError("no starting point with finite posterior density (data outside the emulator's box?)")
+    p = best + 1e-3 * rng.standard_normal((nwalkers, len(best)))
+    bad = ~np.isfinite(model.log_prob(p))
+    p[bad] = best
+    return p
+
+
+def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_every: int = 1000, seed: int = 0,
+        factor: float = 50.0, rtol: float = 0.01, name: str = "mcmc", progress: bool = False) -> MCMCResult:
+    """Sample ``model.log_prob`` (vectorised) with emcee into the HDF5 backend at ``path``
+    (group ``name``). If the backend already holds a chain of the same shape, the run
+    continues from its last state (resume after a restart)."""
+    import emcee
+
+    rng = np.random.default_rng(seed)
+    backend = _buffered_backend(path, name)
+    resume = os.path.exists(path) and _has_chain(backend, nwalkers, model.ndim)
+    if not resume:
+        backend.reset(nwalkers, model.ndim)
+    sampler = emcee.EnsembleSampler(nwalkers, model.ndim, model.log_prob, vectorize=True, backend=backend)
+    sampler._random = np.random.mtrand.RandomState(seed + backend.iteration)
+    taus = []
+    state = None if resume else _start(model, nwalkers, rng)
+    while True:
+        n_done = backend.iteration
+        if n_done >= max_steps:
+            break
+        n = min(check_every, max_steps - n_done)
+        try:
+            sampler.run_mcmc(state, n, progress=progress)
+        finally:
+            backend.flush()
+        state = None
+        taus.append(backend.get_autocorr_time(tol=0))
+        ok, why = convergence_gate(taus, backend.iteration, factor, rtol)
+        if ok:
+            break
+    if not taus:
+        taus.append(backend.get_autocorr_time(tol=0))
+    ok, why = convergence_gate(taus, backend.iteration, factor, rtol)
+    tau = np.asarray(taus[-1], float)
+    burn = int(2 * math.ceil(np.nanmax(tau))) if np.all(np.isfinite(tau)) else backend.iteration // 2
+    thin = max(1, int(0.5 * np.nanmin(tau))) if np.all(np.isfinite(tau)) else 1
+    burn = min(burn, max(backend.iteration - 1, 0))
+    samples = backend.get_chain(discard=burn, thin=thin, flat=True)
+    lp = backend.get_log_prob(discard=burn, thin=thin, flat=True)
+    acc = float(np.mean(backend.accepted / max(backend.iteration, 1)))
+    return MCMCResult(samples, lp, tau, int(backend.iteration), nwalkers, burn, thin, acc, ok,
+                      why if ok else f"NOT CONVERGED: {why}", list(model.names), str(path))
+
+
+def _buffered_backend(path, name):
+    """emcee's HDF5 backend, writing a chunk of steps per file open instead of one step
+    (the stock backend opens the file for every step, which cost more than the
+    emulator's likelihood). ``flush()`` writes the buffer; ``run`` flushes after every
+    chunk, so a killed run loses at most the chunk in flight and the file stays a
+    valid emcee backend that resumes."""
+    import emcee
+
+    class BufferedHDFBackend(emcee.backends.HDFBackend):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self._buf = []
+
+        def save_step(self, state, accepted):
+            self._check(state, accepted)
+            self._buf.append((np.array(state.coords), np.array(state.log_prob), np.array(accepted),
+                              state.random_state))
+
+        def flush(self):
+            if not self._buf:
+                return
+            with self.open("a") as f:
+                g = f[self.name]
+                it = g.attrs["iteration"]
+                n = len(self._buf)
+                g["chain"][it:it + n] = np.stack([b[0] for b in self._buf])
+                g["log_prob"][it:it + n] = np.stack([b[1] for b in self._buf])
+                g["accepted"][:] += np.sum([b[2] for b in self._buf], axis=0)
+                for i, v in enumerate(self._buf[-1][3] or ()):
+                    g.attrs["random_state_{0}".format(i)] = v
+                g.attrs["iteration"] = it + n
+            self._buf = []
+
+    return BufferedHDFBackend(path, name=name)
+
+
+def _has_chain(backend, nwalkers, ndim) -> bool:
+    try:
+        return backend.iteration > 0 and backend.shape == (nwalkers, ndim)
+    except (KeyError, OSError, AttributeError):
+        return False

@@ -1,0 +1,165 @@
+"""Indentation emulator and Bayesian calibration: emulator accuracy and persistence on a
+known curve law, data-file checks, the convergence gate, and fast recovery of known
+parameters (paper model from stiffness, free model from force curves)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from inference.data import DataError, read_curves, read_stiffness, tension_prior
+from inference.mcmc import convergence_gate, run
+from inference.model import IndentModel
+from surrogate.indent import N_GRID, IndentEmulator
+
+S_TURN = 1.5 / 4.0
+S = np.linspace(0, 2 * S_TURN, N_GRID)
+DEPTH = np.where(S <= S_TURN, S, 2 * S_TURN - S)
+BOX = ([0.02, 0.002], [3.0, 0.2])
+
+
+def law(x):
+    """A smooth stand-in for F*(s; λV/R, γ/(GR)): stiffness grows with tension and with
+    λV/R (less relaxation), unloading lags loading by an amount set by λV/R."""
+    lam, g = np.atleast_2d(x).T
+    k = 0.4 * (1 + 6 * g) * (lam / (1 + lam)) ** 0.3
+    lag = 0.5 / (1 + 3 * lam)
+    load = S[None, :] <= S_TURN
+    F = np.where(load, k[:, None] * DEPTH[None, :],
+                 k[:, None] * DEPTH[None, :] * (1 - lag[:, None] * (S_TURN - DEPTH[None, :]) / S_TURN))
+    return F, k
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(2, scramble=True, seed=1).random_base2(6)
+    X = np.exp(np.log(BOX[0]) + u * (np.log(BOX[1]) - np.log(BOX[0])))
+    F, _ = law(X)
+    kfe = F @ _slope_weights()
+    return IndentEmulator(box=BOX, n_restarts=0).fit(X, F, S, DEPTH, kfe)
+
+
+def _slope_weights():
+    load = S <= S_TURN + 1e-12
+    d = DEPTH[load]
+    w = np.zeros_like(S)
+    w[load] = (d - d.mean()) / np.sum((d - d.mean()) ** 2)
+    return w
+
+
+def test_emulator_accuracy_and_round_trip(emulator, tmp_path):
+    Xt = np.array([[0.2125, 0.0124], [0.05, 0.1], [2.0, 0.004]])
+    F, _ = law(Xt)
+    Fp, V = emulator.predict(Xt, return_var=True)
+    rms = np.sqrt(np.mean((Fp - F) ** 2, 1)) / F.max(1)
+    assert np.all(rms < 0.01) and np.all(V >= 0) and np.all(V.max(1) > 0)
+    k, sk = emulator.predict_stiffness(Xt, return_std=True)
+    np.testing.assert_allclose(k, F @ _slope_weights(), rtol=0.01)
+    path = tmp_path / "e.h5"
+    emulator.save(path)
+    back = IndentEmulator.load(path)
+    np.testing.assert_array_equal(back.predict(Xt), emulator.predict(Xt))
+    np.testing.assert_array_equal(back.predict_stiffness(Xt, True)[1], sk)
+
+
+def test_data_files_are_checked(tmp_path):
+    ok = read_stiffness("data/measured/worthen1989_stiffness.csv")
+    assert ok.k.tolist() == pytest.approx([0.540e-3, 1.65e-3, 3.48e-3]) and ok.fmlp.tolist() == [0, 1e-9, 1e-6]
+    assert any("ASSUMPTION" in n for n in ok.notes)
+    prior = tension_prior("data/measured/cortical_tension.csv")
+    assert 20e-6 < prior["median"] < 35e-6 and prior["log_sd"] > 0.1
+    cases = {"missing": "fmlp_M,stiffness_nN_per_um\n0,0.54\n",
+             "negative": "fmlp_M,stiffness_nN_per_um,sd_rel_assumed\n0,-0.54,0.1\n",
+             "nan": "fmlp_M,stiffness_nN_per_um,sd_rel_assumed\n0,nan,0.1\n",
+             "text": "fmlp_M,stiffness_nN_per_um,sd_rel_assumed\n0,abc,0.1\n"}
+    for name, text in cases.items():
+        p = tmp_path / f"{name}.csv"
+        p.write_text(text)
+        with pytest.raises(DataError):
+            read_stiffness(p)
+    p = tmp_path / "curve.csv"
+    p.write_text("fmlp_M,t_s,force_nN,sd_rel\n0,0.1,-0.2,0.03\n")
+    with pytest.raises(DataError, match="positive"):
+        read_curves(p)
+    from oracle.cli import main
+
+    bad = tmp_path / "missing.csv"
+    assert main(["calibrate", "--data", str(bad), "--out", str(tmp_path / "o")]) == 2
+
+
+def test_convergence_gate_refuses_short_chains():
+    assert not convergence_gate([], 1000)[0]
+    assert not convergence_gate([np.array([40.0, 30.0])], 1000)[0]  # 1000 < 50 x 40
+    assert not convergence_gate([np.array([10.0, 9.0])], 1000)[0]  # one estimate only
+    assert not convergence_gate([np.array([9.0, 9.0]), np.array([10.0, 9.0])], 1000)[0]  # 10 % change
+    ok, why = convergence_gate([np.array([10.0, 9.0]), np.array([10.05, 9.0])], 1000)
+    assert ok and "stable" in why
+
+
+def _stiffness_data(emulator, G, lam, gamma, sd_rel=0.03):
+    from inference.data import StiffnessData
+
+    x = np.stack([lam * 5.1e-6 / 4e-6 * np.ones(3), gamma / (G * 4e-6)], -1)
+    k = emulator.predict_stiffness(x) * G * 4e-6
+    return StiffnessData(np.array([0.0, 1e-9, 1e-6]), k, sd_rel * k)
+
+
+def test_paper_model_recovers_G_and_a_short_chain_is_flagged(emulator, tmp_path):
+    G = np.array([185.0, 625.0, 1350.0])
+    data = _stiffness_data(emulator, G, 1 / 6, 31e-6)
+    prior = dict(median=29e-6, log_sd=0.35)
+    m = IndentModel(emulator, "paper", data.fmlp, prior, stiffness=data)
+    res = run(m, str(tmp_path / "p.h5"), nwalkers=16, max_steps=6000, check_every=300, seed=1)
+    assert res.converged, res.gate
+    Gs = np.exp(res.samples)
+    lo, hi = np.percentile(Gs, [2.5, 97.5], axis=0)
+    assert np.all((lo < G) & (G < hi))
+    assert np.allclose(np.median(Gs, 0), G, rtol=0.05)
+    short = run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=100, check_every=50, seed=1)
+    assert not short.converged and short.gate.startswith("NOT CONVERGED")
+    # resume: the same backend continues from where it stopped
+    again = run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=150, check_every=50, seed=1)
+    assert again.n_steps == 150
+
+
+def test_free_model_recovers_parameters_from_force_curves(emulator):
+    from inference.data import CurveData
+
+    truth = dict(G=400.0, mu=120.0, gamma=40e-6)
+    x = np.array([[truth["mu"] / truth["G"] * 5.1e-6 / 4e-6, truth["gamma"] / (truth["G"] * 4e-6)]])
+    F = emulator.predict(x)[0] * truth["G"] * 16e-12
+    t = S * 4e-6 / 5.1e-6
+    keep = (F > 0.02 * F.max()) & (np.arange(len(S)) % 4 == 0)
+    rng = np.random.default_rng(3)
+    Fobs = F[keep] * np.exp(0.02 * rng.standard_normal(keep.sum()))
+    curves = CurveData(np.array([0.0]), [t[keep]], [Fobs], [np.full(keep.sum(), 0.02)])
+    m = IndentModel(emulator, "free", [0.0], dict(median=30e-6, log_sd=0.5), curves=curves)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        res = run(m, f"{d}/f.h5", nwalkers=16, max_steps=8000, check_every=400, seed=2)
+    G, mu, gamma = (v[:, 0] for v in m.unpack(res.samples))
+    for name, v in (("G", G), ("mu", mu), ("gamma", gamma)):
+        lo, hi = np.percentile(v, [2.5, 97.5])
+        assert lo < truth[name] < hi, (name, lo, hi)
+    assert math.isfinite(res.acceptance) and 0.1 < res.acceptance < 0.9
+
+
+def test_calibrate_cli_writes_its_outputs(emulator, tmp_path, capsys):
+    from oracle.cli import main
+
+    path = tmp_path / "em.h5"
+    emulator.save(path)
+    out = tmp_path / "cal"
+    rc = main(["calibrate", "--data", "data/measured/worthen1989_stiffness.csv", "--model", "paper",
+               "--out", str(out), "--emulator", str(path), "--walkers", "16", "--max-steps", "4000",
+               "--check-every", "300", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == (0 if s["converged"] else 1)
+    assert {"mcmc", "levels", "model", "converged"} <= set(s)
+    assert "fold_G" in s["levels"][1] and s["mcmc"]["tau"]
+    for f in ("posterior.h5", "summary.json", "corner.png", "predictive.png"):
+        assert (out / f).exists()
