@@ -5,7 +5,10 @@ through the constriction, with its uncertainty, and the probability of each outc
 
 * ``blocked``: the cell never passes (T* = ∞);
 * ``snap``: a soft cell under the suddenly applied ΔP loses elastic equilibrium and
-  passes within a few time steps (T* ≈ 0; docs/validation/transit_maxwell.md);
+  passes within a few time steps (T* ≈ 1e-7; docs/validation/transit_maxwell.md), or
+  creeps briefly and then does (the runs show a gap: T*/T*_Eq22 is either below 0.01
+  or above 0.08); a passed run with T* < ``snap_threshold`` = 0.02 is a snap (the
+  smallest T* of a creeping Newtonian cell in the shipped box is ~0.16);
 * ``creep``: it passes in finite viscous time; this is what the GP models.
 
 Inputs are the dimensionless groups (G*, R*, a*, γ*), G* = inf meaning Newtonian. The
@@ -146,7 +149,7 @@ class TransitEmulator:
     """
 
     def __init__(self, nu: float = 2.5, prior_mean: str = "eq21", n_restarts: int = 4,
-                 noise_bounds=(1e-8, 1e-2), snap_threshold: float = 1e-3, classifier_C: float = 100.0,
+                 noise_bounds=(1e-8, 1e-2), snap_threshold: float = 0.02, classifier_C: float = 100.0,
                  classifier_degree: int = 3, box=None, random_state: int = 0):
         self.nu = nu
         self.prior_mean = prior_mean
@@ -168,7 +171,7 @@ class TransitEmulator:
     # -- fitting -------------------------------------------------------------------
 
     @staticmethod
-    def outcomes(T_star, status, snap_threshold: float = 1e-3) -> np.ndarray:
+    def outcomes(T_star, status, snap_threshold: float = 0.02) -> np.ndarray:
         """Outcome label per run ('blocked', 'snap', 'creep', or '' for failed runs)."""
         T = np.asarray(T_star, dtype=float)
         st = np.asarray(status).astype(str)
@@ -333,15 +336,32 @@ class TransitEmulator:
         return self._proba_z(Z)
 
     def _proba_z(self, Z):
-        P = (_poly(Z, self.powers_)[..., 1:] - self.clf_mean_) / self.clf_scale_
-        logit = P @ self.clf_coef_.T + self.clf_intercept_
-        logit -= logit.max(-1, keepdims=True)
+        shape = Z.shape[:-1]
+        Zf = Z.reshape(-1, 4)
+        # the standardisation folded into the coefficients; features built column by
+        # column from the powers of each coordinate (contiguous arrays: ~20x faster than
+        # filling a strided (n, terms) matrix)
+        coef = self.clf_coef_ / self.clf_scale_
+        icpt = self.clf_intercept_ - coef @ self.clf_mean_
+        pw = [[np.ones(len(Zf))] + [None] * self.classifier_degree for _ in range(4)]
+        for k in range(4):
+            zk = np.ascontiguousarray(Zf[:, k])
+            for e in range(1, self.classifier_degree + 1):
+                pw[k][e] = pw[k][e - 1] * zk
+        logit = np.repeat(icpt[:, None], len(Zf), axis=1)
+        for j, p in enumerate(self.powers_[1:]):
+            term = None
+            for k, e in enumerate(p):
+                if e:
+                    term = pw[k][e] if term is None else term * pw[k][e]
+            logit += coef[:, j:j + 1] * term
+        logit -= logit.max(0, keepdims=True)
         e = np.exp(logit)
-        p = e / e.sum(-1, keepdims=True)
-        out = np.zeros(Z.shape[:-1] + (3,))
+        p = e / e.sum(0, keepdims=True)
+        out = np.zeros((len(Zf), 3))
         for j, c in enumerate(self.classes_):
-            out[..., CLASSES.index(str(c))] = p[..., j]
-        return out
+            out[:, CLASSES.index(str(c))] = p[j]
+        return out.reshape(shape + (3,))
 
     def predict_pass_proba(self, X) -> np.ndarray:
         """Probability that the cell passes (snap or creep)."""
@@ -448,38 +468,49 @@ class TabulatedTransit:
         self.mean = np.asarray(mean, dtype=float)
         self.var = np.asarray(var, dtype=float)
         self.shape = self.mean.shape
-        self._flat_mean = self.mean.ravel()
-        self._flat_var = self.var.ravel()
+        self._flat_mean = np.ascontiguousarray(self.mean.ravel())
+        self._flat_var = np.ascontiguousarray(self.var.ravel())
         self._strides = np.array([int(np.prod(self.shape[k + 1:])) for k in range(4)])
 
     def predict_log(self, X, return_std: bool = False, include_noise: bool = True):
         X = as_groups(X)
         shape = X.shape[:-1]
-        Xf = X.reshape(-1, 4)
-        Z = self.em._scale(features(Xf))
-        self.em._warn_outside(Z)
-        Zc = np.clip(Z, 0.0, 1.0)
-        idx = np.zeros(len(Zc), dtype=np.int64)
-        frac = np.empty_like(Zc)
+        # column form throughout: each coordinate one contiguous array
+        G, R, a, g = np.ascontiguousarray(X.reshape(-1, 4).T)
+        with np.errstate(divide="ignore"):
+            f = (1.0 / G, R, np.log(a), g)  # 1/inf = 0: Newtonian
+        lo_b, hi_b = self.em.box_lo_, self.em.box_hi_
+        idx = np.zeros(len(G), dtype=np.int64)
+        lo, hi = [], []
+        outside = np.zeros(len(G), dtype=bool)
         for k in range(4):
+            z = (f[k] - lo_b[k]) / (hi_b[k] - lo_b[k])
+            outside |= (z < -1e-9) | (z > 1 + 1e-9)
             n = self.shape[k] - 1
-            u = Zc[:, k] * n
+            u = np.clip(z, 0.0, 1.0) * n
             i = np.minimum(u.astype(np.int64), n - 1)
-            frac[:, k] = u - i
+            fr = u - i
             idx += i * self._strides[k]
-        mean = np.zeros(len(Zc))
-        var = np.zeros(len(Zc)) if return_std else None
+            lo.append(1.0 - fr)
+            hi.append(fr)
+        if outside.any():
+            self.em._warn_outside(np.stack([(f[k] - lo_b[k]) / (hi_b[k] - lo_b[k]) for k in range(4)], -1))
+        mean = np.zeros(len(G))
+        var = np.zeros(len(G)) if return_std else None
+        w01 = [x * y for x in (lo[0], hi[0]) for y in (lo[1], hi[1])]
+        w23 = [x * y for x in (lo[2], hi[2]) for y in (lo[3], hi[3])]
+        j = np.empty_like(idx)
+        buf = np.empty(len(G))
         for corner in product((0, 1), repeat=4):
-            w = np.ones(len(Zc))
-            off = 0
-            for k, c in enumerate(corner):
-                w *= frac[:, k] if c else 1.0 - frac[:, k]
-                off += c * self._strides[k]
-            j = idx + off
-            mean += w * self._flat_mean[j]
+            w = w01[2 * corner[0] + corner[1]] * w23[2 * corner[2] + corner[3]]
+            np.add(idx, sum(ci * st for ci, st in zip(corner, self._strides)), out=j)
+            np.take(self._flat_mean, j, out=buf, mode="clip")
+            mean += w * buf
             if return_std:
-                var += w * self._flat_var[j]
-        mean += prior_log_mean(Xf, self.em.prior_mean)
+                np.take(self._flat_var, j, out=buf, mode="clip")
+                var += w * buf
+        if self.em.prior_mean == "eq21":
+            mean += np.log(eq21(G, R, a))
         if not return_std:
             return mean.reshape(shape)
         if include_noise:
