@@ -115,7 +115,7 @@ def cmd_learn(args, emit, CLIError):
     out = run_learning(args.store, budget=args.budget, batch=args.batch, resolution=args.resolution,
                        workers=args.workers, scheduler=args.scheduler, surrogate_out=args.surrogate,
                        n_candidates=args.candidates, target_p95=args.target_p95, seed=args.seed,
-                       progress=not args.json)
+                       progress=not args.json, also=args.also or ())
     emit(out, args.json, [f"{args.store}: {out['new_runs']} new runs in {out['iterations']} batches "
                           f"({out['stopped_by']}); integrated variance {out['integrated_variance']:.3g}"])
     return 0
@@ -161,6 +161,7 @@ def add_parsers(sub, wrap, _float):
     pl = sub.add_parser("learn", help="active learning: choose new FE runs where the surrogate is unsure, run them "
                                       "into the store")
     pl.add_argument("--store", required=True, help="transit store: fitted on, and the new runs are appended to it")
+    pl.add_argument("--also", action="append", help="further (read-only) stores to fit on, e.g. the training set")
     pl.add_argument("--budget", type=int, required=True, help="new FE runs at most")
     pl.add_argument("--batch", type=int, default=4, help="points per batch (one per parallel worker)")
     pl.add_argument("--workers", type=int, default=None, help="local workers (default: the batch size)")

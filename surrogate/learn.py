@@ -135,13 +135,19 @@ def _posterior_cov(em: TransitEmulator, A: np.ndarray, B: np.ndarray | None = No
 
 
 class IntegratedVarianceReduction:
-    """Greedy batch integrated-variance reduction, weighted by p(creep)."""
+    """Greedy batch integrated-variance reduction, weighted by p(creep); a share
+    ``boundary_share`` of each batch goes instead to the candidates where the outcome
+    classifier is least sure (highest entropy, at least ``min_sep`` apart in the unit box),
+    because the snap / creep boundary limits the classifier and the GP's variance there
+    says nothing about it."""
 
     def __init__(self, n_candidates: int = 2000, n_integration: int = 1024, weight_by_creep: bool = True,
-                 seed: int = 0):
+                 boundary_share: float = 0.25, min_sep: float = 0.1, seed: int = 0):
         self.n_candidates = n_candidates
         self.n_integration = n_integration
         self.weight_by_creep = weight_by_creep
+        self.boundary_share = boundary_share
+        self.min_sep = min_sep
         self.seed = seed
 
     def integration_points(self):
@@ -171,7 +177,21 @@ class IntegratedVarianceReduction:
         Ccc = _posterior_cov(em, C)  # (nc, nc)
         noise = em.noise_
         picked = []
-        for _ in range(q):
+        n_boundary = int(round(self.boundary_share * q)) if len(em.classes_) > 1 else 0
+        if n_boundary:
+            p = em._proba_z(C)
+            ent = -np.sum(np.where(p > 0, p * np.log(np.maximum(p, 1e-300)), 0.0), axis=1)
+            for s in np.argsort(-ent):
+                if len(picked) == n_boundary or ent[s] < 1e-3:
+                    break
+                if all(np.linalg.norm(C[s] - C[t]) >= self.min_sep for t in picked):
+                    picked.append(int(s))
+            for s in picked:  # the boundary points reduce the variance like any other run
+                denom = Ccc[s, s] + noise
+                cs = Ccc[:, s].copy()
+                Cci -= np.outer(cs, Cci[s]) / denom
+                Ccc -= np.outer(cs, cs) / denom
+        while len(picked) < q:
             score = (Cci**2 @ w) / (np.diag(Ccc) + noise)
             score[picked] = -np.inf
             s = int(np.argmax(score))
@@ -288,8 +308,11 @@ class OuterLoop:
 
 def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "default", workers: int | None = None,
                  scheduler=None, surrogate_out: str | None = None, n_candidates: int = 2000,
-                 target_p95: float | None = None, seed: int = 0, progress: bool = True, refit_every: int = 1) -> dict:
-    """``transit learn``: fit on the store, then add up to ``budget`` runs in batches."""
+                 target_p95: float | None = None, seed: int = 0, progress: bool = True, refit_every: int = 1,
+                 also=()) -> dict:
+    """``transit learn``: fit on the store (and the read-only stores ``also``), then add
+    up to ``budget`` runs in batches to ``store``."""
+    import os
     import sys
 
     from oracle.campaign import TRANSIT_BOX
@@ -300,9 +323,20 @@ def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "def
         raise SurrogateError(f"budget must be a positive integer, got {budget!r}")
     if not (isinstance(batch, int) and batch >= 1):
         raise SurrogateError(f"batch must be a positive integer, got {batch!r}")
-    X, T, status = load_training_data(store)
+    parts = [load_training_data(p) for p in also]
+    if os.path.exists(store):
+        try:
+            parts.append(load_training_data(store))
+        except SurrogateError:
+            if not parts:
+                raise
+    if not parts:
+        raise SurrogateError(f"{store}: no such store, and no --also stores to start from")
+    X = np.vstack([p[0] for p in parts])
+    T = np.concatenate([p[1] for p in parts])
+    status = np.concatenate([np.asarray(p[2]).astype("<U16") for p in parts])
     box = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
-    state = LoopState(X, T, np.asarray(status).astype("<U16"))
+    state = LoopState(X, T, status)
     loop = OuterLoop(IntegratedVarianceReduction(n_candidates=n_candidates, seed=seed),
                      EmulatorUpdater(TransitEmulator(box=box, n_restarts=1, random_state=seed), refit_every),
                      CampaignOracle(store, resolution, workers or batch, scheduler), state, batch)
@@ -316,7 +350,7 @@ def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "def
         stop = stop | PredictedErrorBelow(target_p95)
     em = loop.run_loop(stop, budget)
     if surrogate_out:
-        em.save(surrogate_out, provenance=dict(stores=[store], active_learning_runs=state.new_runs))
+        em.save(surrogate_out, provenance=dict(stores=list(also) + [store], active_learning_runs=state.new_runs))
     last = state.results[-1]
     stopped = "budget" if state.new_runs >= budget else "target error"
     return dict(store=store, new_runs=state.new_runs, iterations=state.iteration, stopped_by=stopped,

@@ -62,13 +62,23 @@ def designs():
     }
 
 
+def _git(*args) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+
+
 def _commit() -> str:
+    """HEAD, marked -dirty if tracked files differ from it."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
+        return _git("rev-parse", "HEAD") + ("-dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _oracle_tree() -> str:
+    """The git tree of oracle/ at HEAD, marked -dirty if oracle/ has local changes: what
+    made the runs (edits elsewhere, e.g. to the surrogate, do not change them)."""
+    try:
+        return _git("rev-parse", "HEAD:oracle") + ("-dirty" if _git("status", "--porcelain", "oracle") else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -77,17 +87,18 @@ def run(name: str, workers: int, limit: int | None) -> None:
     experiment, description, points = designs()[name]
     store = DATA / f"{name}.h5"
     print(f"{name}: {len(points)} points ({description})", flush=True)
+    commit, tree = _commit(), _oracle_tree()  # before the runs: the code that makes them
     summary = run_campaign(points, str(store), resolution=RESOLUTION, workers=workers, experiment=experiment,
                            limit=limit)
     with SampleStore(store, "a") as st:
         prov = st.provenance
         chunks = prov.get("chunks", [])
         chunks.append(dict(date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                           commit=_commit(), oracle_version=__version__, run=summary.run,
+                           commit=commit, oracle_tree=tree, oracle_version=__version__, run=summary.run,
                            by_status=summary.by_status, wall_s=round(summary.wall_s, 1)))
         st.set_provenance(dict(
             data_set=name, experiment=experiment, design=description, design_points=len(points),
-            resolution=RESOLUTION, oracle_version=__version__, commit=_commit(),
+            resolution=RESOLUTION, oracle_version=__version__, commit=commit, oracle_tree=tree,
             date=chunks[-1]["date"], wall_budget_s=DEFAULT_WALL_BUDGET, chunks=chunks,
             generated_by="python validation/shipped_data.py --which " + name,
         ))
@@ -116,7 +127,8 @@ def report() -> None:
         wall = np.asarray(tab.get("wall_s", []), float)
         counts = {str(s): int(np.sum(status == s)) for s in np.unique(status)}
         d = dict(design=description, design_points=len(points), runs=int(len(status)), by_status=counts,
-                 oracle_version=prov.get("oracle_version"), commit=prov.get("commit"), date=prov.get("date"),
+                 oracle_version=prov.get("oracle_version"), commit=prov.get("commit"),
+                 oracle_tree=prov.get("oracle_tree"), date=prov.get("date"),
                  wall_s=dict(median=float(np.median(wall)) if wall.size else math.nan,
                              p90=float(np.percentile(wall, 90)) if wall.size else math.nan,
                              max=float(wall.max()) if wall.size else math.nan,
@@ -129,7 +141,8 @@ def report() -> None:
         data[name] = d
         lines += [f"## {name}", "", f"- design: {description} ({len(points)} points)",
                   f"- stored runs: {d['runs']} — " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())),
-                  f"- provenance: oracle {d['oracle_version']}, commit {d['commit']}, {d['date']}",
+                  f"- provenance: oracle {d['oracle_version']}, commit {d['commit']} (oracle/ tree "
+                  f"{d['oracle_tree']}), {d['date']}",
                   f"- run time: median {d['wall_s']['median']:.1f} s, 90th percentile {d['wall_s']['p90']:.1f} s, "
                   f"max {d['wall_s']['max']:.1f} s, total {d['wall_s']['total_h']:.2f} CPU h"]
         if "newtonian_runs" in d:
