@@ -46,7 +46,7 @@ N_GRID = 241
 class IndentEmulator:
     """PCA + GP emulator of the scaled indentation force curve."""
 
-    def __init__(self, var_tol: float = 1e-7, max_components: int = 10, n_restarts: int = 2, nu: float = 2.5,
+    def __init__(self, var_tol: float = 1e-7, max_components: int = 16, n_restarts: int = 2, nu: float = 2.5,
                  box=None, random_state: int = 0):
         self.var_tol = var_tol
         self.max_components = max_components
