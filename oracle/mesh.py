@@ -365,6 +365,30 @@ def _gmsh():
     return gmsh
 
 
+MIN_MESH_SIZE = 1e-3  # R_cell; the presets' spacing floor is 0.015-0.024
+NEAR_TOUCH = 0.2  # a vertex closer than this x its size to a non-adjacent chain edge: refuse to mesh
+
+
+def _nearest_non_adjacent(X: np.ndarray) -> tuple[float, int]:
+    """Smallest distance from a chain vertex to a chain edge not incident to it (the two
+    axis end points excluded from each other), and that vertex."""
+    P = X.T
+    A, B = P[:-1], P[1:]
+    AB = B - A
+    L2 = np.maximum(np.sum(AB * AB, axis=1), 1e-300)
+    d = P[:, None, :] - A[None, :, :]  # (vertices, edges, 2)
+    t = np.clip(np.einsum("vek,ek->ve", d, AB) / L2, 0.0, 1.0)
+    dist = np.linalg.norm(d - t[..., None] * AB[None], axis=2)
+    n = len(P)
+    v = np.arange(n)[:, None]
+    e = np.arange(n - 1)[None, :]
+    dist[(e == v) | (e == v - 1)] = np.inf
+    dist[0, -1] = dist[-1, 0] = np.inf  # the chain's two ends meet the axis
+    k = int(np.argmin(dist))
+    i = k // (n - 1)
+    return float(dist.flat[k]), i
+
+
 def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 0.0,
                     h_interior: float | None = None) -> CellMesh:
     """Triangulate the region bounded by a free-surface chain and the axis with gmsh.
@@ -377,9 +401,19 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 
     X = curve.X
     n = X.shape[1]
     check_simple(curve)
+    hv = np.asarray(h_vertices, dtype=float)
+    if not (np.all(np.isfinite(hv)) and hv.min() > MIN_MESH_SIZE):
+        raise MeshError(f"refusing to mesh: element size {hv.min():.3g} R_cell below {MIN_MESH_SIZE:g}")
+    gap, i = _nearest_non_adjacent(X)
+    if gap < NEAR_TOUCH * hv[i]:
+        # gmsh does not return from a boundary that nearly touches itself (found in a
+        # coarse soft-cell snap-through: a vertex 0.004 R_cell from a non-adjacent edge of
+        # a zigzag hung generate() with every 2-D algorithm); refuse, so that the step is
+        # retried smaller or the run fails with this reason
+        raise MeshError(f"refusing to mesh: the surface nearly touches itself (vertex {i} is {gap:.3g} R_cell "
+                        f"from a non-adjacent edge, local size {hv[i]:.3g})")
     gmsh = _gmsh()
     gmsh.model.add("cell")
-    hv = np.asarray(h_vertices, dtype=float)
     h_cap = float(h_interior) if h_interior is not None else float(hv.max())
     if grading > 0.0:
         # the size field tabulated on a grid (vectorised) and looked up bilinearly in

@@ -78,3 +78,24 @@ def test_self_intersection_detected():
     X[:, [8, 12]] = X[:, [12, 8]]
     with pytest.raises(MeshError):
         check_simple(ChainCurve(X, c.M.copy()))
+
+
+
+def test_mesher_refuses_a_surface_that_nearly_touches_itself():
+    """gmsh hangs on a boundary with a vertex a hair's breadth from a non-adjacent edge:
+    tests/data/gmsh_hang_curve.npz is the chain of a coarse soft-cell transit (0.3.1) whose
+    zigzag (vertex 21 is 0.0043 R_cell from edge 22-23) hung generate() with every 2-D
+    algorithm. The mesher refuses it with a MeshError, and accepts an ordinary sphere."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from oracle.mesh import ChainCurve, MeshError, _nearest_non_adjacent, check_simple, mesh_from_curve, sphere_curve
+
+    gap, _ = _nearest_non_adjacent(sphere_curve(32, 1.0, 0.0).X)
+    assert gap > 0.05
+    d = np.load(Path(__file__).parent / "data" / "gmsh_hang_curve.npz")
+    bad = ChainCurve(d["X"], d["M"])
+    check_simple(bad)  # it does not intersect itself: the old guard let it through
+    with pytest.raises(MeshError, match="nearly touches itself"):
+        mesh_from_curve(bad, d["hv"], grading=float(d["grading"]), h_interior=float(d["h_int"]))
