@@ -496,7 +496,7 @@ class CellSolver:
         by the normal velocity only, contact nodes along the body normal, and the interior
         follows by harmonic extension (ALE). That path keeps nodes from sliding along
         curved walls, but its T* was first order in h (the contact edge lags by up to one
-        edge); the Lagrangian path changes T* by 0.04-0.1 % under h/2
+        edge); the Lagrangian path changes T* by at most 0.25 % under h/2
         (docs/validation/transit_newtonian.md).
         """
         curve = state.mesh.curve

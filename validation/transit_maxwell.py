@@ -56,7 +56,7 @@ NOTES = [
     "- 0.3: both paths now move the surface with the material (`Resolution.mesh_motion = \"lagrangian\"`), and "
     "they agree in the limit: at R* = 0.75, a* = 44.2, G* = 1e4 gives T* = 0.2786 and the Newtonian run 0.2789 "
     "(0.1 %). In 0.2 the Newtonian path moved surface nodes normally and gave 0.2921 (+4.6 %); that path was "
-    "first order in h (transit_newtonian_discussion.md), the Lagrangian one changes T* by -0.04 to +0.10 % "
+    "first order in h (transit_newtonian_discussion.md), the Lagrangian one changes T* by -0.25 to +0.10 % "
     "under h/2 (transit_newtonian.md).",
     "- At R* = 0.75, a* = 44.2, T* keeps rising with G*: 0.2039 (20), 0.2541 (80), 0.2711 (320), 0.2761 (1000), "
     "0.2786 (1e4); the plateau the paper reports above G* ≈ 20 is reached at small a* and R* only.",
