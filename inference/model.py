@@ -72,6 +72,9 @@ class IndentModel:
             self.names = [f"log_{p}[{i}]" for i in range(self.L) for p in ("G", "mu", "gamma")]
         self.ndim = len(self.names)
         self._prep_curves()
+        if stiffness is not None:  # the data in the model's level order, once (not per likelihood call)
+            order = [int(np.flatnonzero(_same_level(stiffness.fmlp, lev))[0]) for lev in self.levels]
+            self._k_obs, self._k_sd = stiffness.k[order], stiffness.sd[order]
 
     # -- parameters ----------------------------------------------------------------
 
@@ -148,8 +151,7 @@ class IndentModel:
         if self.stiffness is not None:
             k, sk = self.em.predict_stiffness(x, return_std=True)
             k, sk = (k * GR).reshape(W, self.L), (sk * GR).reshape(W, self.L)
-            order = [int(np.flatnonzero(_same_level(self.stiffness.fmlp, lev))[0]) for lev in self.levels]
-            kobs, sobs = self.stiffness.k[order], self.stiffness.sd[order]
+            kobs, sobs = self._k_obs, self._k_sd
             var = sobs**2 + sk**2
             ll += np.sum(-0.5 * (kobs - k) ** 2 / var - 0.5 * np.log(2 * np.pi * var), axis=1)
         if self.curves is not None:

@@ -20,15 +20,10 @@ def _parse_table(text: str):
 
 
 def cmd_fit(args, emit, CLIError):
-    from oracle.campaign import TRANSIT_BOX
+    from .transit import TransitEmulator, load_training_data, shipped_box
 
-    from .transit import TransitEmulator, load_training_data
-
-    X, T, status = load_training_data(args.store)
-    for extra in args.also or []:
-        X2, T2, s2 = load_training_data(extra)
-        X, T, status = np.vstack([X, X2]), np.concatenate([T, T2]), np.concatenate([status, s2])
-    box = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
+    X, T, status = load_training_data(args.store, *(args.also or []))
+    box = shipped_box()
     try:
         table = _parse_table(args.table) if args.table else None
     except ValueError as exc:

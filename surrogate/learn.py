@@ -204,11 +204,7 @@ class IntegratedVarianceReduction:
 
 
 def _diag_var(em, U):
-    from scipy.linalg import solve_triangular
-
-    V = solve_triangular(em.L_, em.amplitude_ * matern(em.X_train_, U, em.length_scale_, em.nu), lower=True,
-                         check_finite=False)
-    return em.amplitude_ - np.sum(V * V, 0)
+    return em.correction(U, return_var=True)[1]
 
 
 # --------------------------------------------------------------------------- model updater, oracle
@@ -240,21 +236,27 @@ class CampaignOracle:
         self.progress = progress
 
     def __call__(self, points: list[dict]):
-        from oracle.campaign import make_job, run_campaign
-        from oracle.store import SampleStore
+        from oracle.campaign import run_campaign
 
         run_campaign(points, self.store, resolution=self.resolution, workers=self.workers, scheduler=self.scheduler,
                      progress=self.progress)
-        keys = [make_job(p, self.resolution).key for p in points]
-        X, T, st = [], [], []
-        with SampleStore(self.store) as s:
-            for k, p in zip(keys, points):
-                rec = s.get(k)
-                inv = p["inv_G_star"]
-                X.append([math.inf if inv == 0 else 1.0 / inv, p["R_star"], p["a_star"], p["gamma_star"]])
-                T.append(rec.outputs.get("T_star", math.nan))
-                st.append(rec.status)
-        return np.array(X, float), np.array(T, float), np.array(st)
+        return read_points(self.store, points, self.resolution)
+
+
+def read_points(store: str, points: list[dict], resolution: str):
+    """(X, T*, status) of design points as stored (found by their campaign keys)."""
+    from oracle.campaign import make_job
+    from oracle.store import SampleStore
+
+    X, T, st = [], [], []
+    with SampleStore(store) as s:
+        for p in points:
+            rec = s.get(make_job(p, resolution).key)
+            inv = p["inv_G_star"]
+            X.append([math.inf if inv == 0 else 1.0 / inv, p["R_star"], p["a_star"], p["gamma_star"]])
+            T.append(rec.outputs.get("T_star", math.nan))
+            st.append(rec.status)
+    return np.array(X, float), np.array(T, float), np.array(st)
 
 
 def unit_to_points(em: TransitEmulator, U: np.ndarray) -> list[dict]:
@@ -315,9 +317,7 @@ def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "def
     import os
     import sys
 
-    from oracle.campaign import TRANSIT_BOX
-
-    from .transit import SurrogateError, load_training_data
+    from .transit import SurrogateError, concat_training_data, load_training_data, shipped_box
 
     if not (isinstance(budget, int) and budget >= 1):
         raise SurrogateError(f"budget must be a positive integer, got {budget!r}")
@@ -327,18 +327,15 @@ def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "def
     if os.path.exists(store):
         try:
             parts.append(load_training_data(store))
-        except SurrogateError:
+        except SurrogateError:  # created but still empty (e.g. interrupted): start from --also
             if not parts:
                 raise
     if not parts:
         raise SurrogateError(f"{store}: no such store, and no --also stores to start from")
-    X = np.vstack([p[0] for p in parts])
-    T = np.concatenate([p[1] for p in parts])
-    status = np.concatenate([np.asarray(p[2]).astype("<U16") for p in parts])
-    box = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
-    state = LoopState(X, T, status)
+    X, T, status = concat_training_data(parts)
+    state = LoopState(X, T, np.asarray(status).astype("<U16"))
     loop = OuterLoop(IntegratedVarianceReduction(n_candidates=n_candidates, seed=seed),
-                     EmulatorUpdater(TransitEmulator(box=box, n_restarts=1, random_state=seed), refit_every),
+                     EmulatorUpdater(TransitEmulator(box=shipped_box(), n_restarts=1, random_state=seed), refit_every),
                      CampaignOracle(store, resolution, workers or batch, scheduler), state, batch)
     if progress:
         loop.iteration_end_event.append(lambda lp, st: sys.stderr.write(

@@ -305,14 +305,7 @@ class TransitEmulator:
         Xf = X.reshape(-1, 4)
         Z = self._scale(features(Xf))
         self._warn_outside(Z)
-        mean = np.empty(len(Z))
-        var = np.empty(len(Z)) if return_std else None
-        for s in range(0, len(Z), _CHUNK):
-            Ks = self.amplitude_ * matern(Z[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
-            mean[s:s + _CHUNK] = Ks @ self.alpha_
-            if return_std:
-                v = _tri_solve(self.L_, Ks.T)
-                var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+        mean, var = self.correction(Z, return_std)
         mean += self.y_offset_ + prior_log_mean(Xf, self.prior_mean)
         if not return_std:
             return mean.reshape(shape)
@@ -320,13 +313,23 @@ class TransitEmulator:
             var += self.noise_
         return mean.reshape(shape), np.sqrt(var).reshape(shape)
 
+    def correction(self, Z, return_var: bool = False):
+        """Posterior mean (and latent variance, no noise) of the GP correction at unit-box
+        points Z (n, 4), in chunks; the mean excludes ``y_offset_`` and the prior mean."""
+        mean = np.empty(len(Z))
+        var = np.empty(len(Z)) if return_var else None
+        for s in range(0, len(Z), _CHUNK):
+            Ks = self.amplitude_ * matern(Z[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
+            mean[s:s + _CHUNK] = Ks @ self.alpha_
+            if return_var:
+                v = _tri_solve(self.L_, Ks.T)
+                var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+        return mean, var
+
     def predict(self, X, return_std: bool = False, include_noise: bool = True):
         """T* of the creeping outcome: the median exp(E log T*), and with ``return_std`` the
         log-normal standard deviation of T*."""
-        if not return_std:
-            return np.exp(self.predict_log(X))
-        m, s = self.predict_log(X, True, include_noise)
-        return np.exp(m), np.exp(m) * np.sqrt(np.expm1(s * s) * np.exp(s * s))
+        return _lognormal(self, X, return_std, include_noise)
 
     def predict_proba(self, X) -> np.ndarray:
         """Probabilities of (blocked, snap, creep), shape X.shape[:-1] + (3,)."""
@@ -400,13 +403,7 @@ class TransitEmulator:
         self._check_fitted()
         axes = [np.linspace(0.0, 1.0, int(k)) for k in n]
         Zg = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
-        mean = np.empty(len(Zg))
-        var = np.empty(len(Zg))
-        for s in range(0, len(Zg), _CHUNK):
-            Ks = self.amplitude_ * matern(Zg[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
-            mean[s:s + _CHUNK] = Ks @ self.alpha_
-            v = _tri_solve(self.L_, Ks.T)
-            var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+        mean, var = self.correction(Zg, return_var=True)
         shape = tuple(int(k) for k in n)
         self.table_ = TabulatedTransit(self, mean.reshape(shape) + self.y_offset_, var.reshape(shape))
         return self.table_
@@ -518,10 +515,23 @@ class TabulatedTransit:
         return mean.reshape(shape), np.sqrt(var).reshape(shape)
 
     def predict(self, X, return_std: bool = False, include_noise: bool = True):
-        if not return_std:
-            return np.exp(self.predict_log(X))
-        m, s = self.predict_log(X, True, include_noise)
-        return np.exp(m), np.exp(m) * np.sqrt(np.expm1(s * s) * np.exp(s * s))
+        return _lognormal(self, X, return_std, include_noise)
+
+
+def _lognormal(model, X, return_std, include_noise):
+    """T* from a model's log T* prediction: the median, and the log-normal sd."""
+    if not return_std:
+        return np.exp(model.predict_log(X))
+    m, s = model.predict_log(X, True, include_noise)
+    return np.exp(m), np.exp(m) * np.sqrt(np.expm1(s * s) * np.exp(s * s))
+
+
+def shipped_box():
+    """(lo, hi) of the features (1/G*, R*, log a*, γ*) over the shipped design box
+    (``oracle.campaign.TRANSIT_BOX``)."""
+    from oracle.campaign import TRANSIT_BOX
+
+    return [v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()]
 
 
 def _cho_solve(L, b):
@@ -536,8 +546,17 @@ def _tri_solve(L, B):
     return solve_triangular(L, B, lower=True, check_finite=False)
 
 
-def load_training_data(store_path, experiment: str = "transit"):
-    """(X, T*, status) from a sample store: X columns (G*, R*, a*, γ*)."""
+def concat_training_data(parts):
+    """One (X, T*, status) from several."""
+    return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([np.asarray(p[2]).astype(str) for p in parts]))
+
+
+def load_training_data(store_path, *more, experiment: str = "transit"):
+    """(X, T*, status) from one or more sample stores, concatenated: X columns
+    (G*, R*, a*, γ*)."""
+    if more:
+        return concat_training_data([load_training_data(p, experiment=experiment) for p in (store_path, *more)])
     from oracle.store import SampleStore, StoreError
 
     try:

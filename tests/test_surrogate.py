@@ -9,10 +9,11 @@ import pytest
 
 from oracle.campaign import TRANSIT_BOX, box_design
 from surrogate.baseline import eq21
-from surrogate.transit import (CLASSES, ExtrapolationWarning, SurrogateError, TransitEmulator, features)
+from surrogate.transit import (CLASSES, ExtrapolationWarning, SurrogateError, TransitEmulator, features,
+                               shipped_box)
 
 
-BOX = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
+BOX = shipped_box()
 
 
 def synthetic(X):

@@ -33,8 +33,8 @@ sys.path.insert(0, str(ROOT / "validation"))
 from oracle.campaign import TRANSIT_BOX, box_design, run_campaign  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
 from surrogate.learn import (Budget, CampaignOracle, EmulatorUpdater, IntegratedVarianceReduction,  # noqa: E402
-                             LoopState, OuterLoop)
-from surrogate.transit import TransitEmulator, load_training_data  # noqa: E402
+                             LoopState, OuterLoop, read_points)
+from surrogate.transit import TransitEmulator, load_training_data, shipped_box  # noqa: E402
 from surrogate.validate import validate  # noqa: E402
 from _report import OUT, line_figure, write_outputs  # noqa: E402
 
@@ -42,7 +42,7 @@ DIR = OUT / "active_learning"
 RES = "coarse"
 SIZES = (32, 64, 96, 128, 192, 256)
 N0, BATCH, BUDGET = 32, 8, 128
-BOX = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
+BOX = shipped_box()
 
 
 def _fit(X, T, st):
@@ -55,18 +55,8 @@ def _p95(em, test):
 
 def _first_n(store, points, n):
     """(X, T*, status) of the first n design points, read from the store by key."""
-    from oracle.campaign import make_job
-
-    keys = [make_job(p, RES).key for p in points[:n]]
-    X, T, st = [], [], []
-    with SampleStore(store) as s:
-        for k, p in zip(keys, points[:n]):
-            r = s.get(k)
-            inv = p["inv_G_star"]
-            X.append([np.inf if inv == 0 else 1 / inv, p["R_star"], p["a_star"], p["gamma_star"]])
-            T.append(r.outputs.get("T_star", np.nan))
-            st.append(r.status)
-    return np.array(X), np.array(T), np.array(st).astype("<U16")
+    X, T, st = read_points(str(store), points[:n], RES)
+    return X, T, st.astype("<U16")
 
 
 def main():

@@ -22,9 +22,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "validation"))
 
 from oracle import __version__  # noqa: E402
-from oracle.campaign import TRANSIT_BOX  # noqa: E402
 from surrogate.sensitivity import sobol_indices  # noqa: E402
-from surrogate.transit import ExtrapolationWarning, TransitEmulator, load_training_data  # noqa: E402
+from surrogate.transit import ExtrapolationWarning, TransitEmulator, load_training_data, shipped_box  # noqa: E402
 from surrogate.validate import validate  # noqa: E402
 from _report import write_outputs  # noqa: E402
 
@@ -65,13 +64,10 @@ def main():
     ap.add_argument("--restarts", type=int, default=4)
     args = ap.parse_args()
     warnings.simplefilter("ignore", ExtrapolationWarning)
-    X, T, st = load_training_data(TRAIN)
-    stores = [str(TRAIN.relative_to(ROOT))]
-    if LEARNED.exists():
-        X2, T2, s2 = load_training_data(LEARNED)
-        X, T, st = np.vstack([X, X2]), np.concatenate([T, T2]), np.concatenate([st, s2])
-        stores.append(str(LEARNED.relative_to(ROOT)))
-    box = ([v[0] for v in TRANSIT_BOX.values()], [v[1] for v in TRANSIT_BOX.values()])
+    stores = [TRAIN] + ([LEARNED] if LEARNED.exists() else [])
+    X, T, st = load_training_data(*stores)
+    stores = [str(p.relative_to(ROOT)) for p in stores]
+    box = shipped_box()
     em = TransitEmulator(n_restarts=args.restarts, box=box)
     t0 = time.perf_counter()
     em.fit(X, T, st)
