@@ -26,7 +26,53 @@ def cmd_calibrate(args, emit, CLIError):
     return 0 if s["converged"] else 1
 
 
+def cmd_loop(args, emit, CLIError):
+    import math
+
+    from .data import tension_prior
+    from .loop import default_prior, read_measurements, run_loop, write_report
+
+    data = read_measurements(args.data)
+    tp = tension_prior(args.tensions or "data/measured/cortical_tension.csv")
+    prior = default_prior(log_gamma=(math.log(tp["median"]), tp["log_sd"]))
+    if args.mu_prior:
+        try:
+            med, lsd = (float(v) for v in args.mu_prior.split(","))
+        except ValueError:
+            raise CLIError(f"--mu-prior must be MEDIAN,LOG_SD (Pa s, dimensionless), got {args.mu_prior!r}") from None
+        if not (med > 0 and lsd > 0):
+            raise CLIError("--mu-prior: median and log-sd must be positive")
+        prior.gaussian["log_mu"] = (math.log(med), lsd)
+    try:
+        G = math.inf if args.G == "inf" else float(args.G)
+    except ValueError:
+        raise CLIError(f"--G must be a modulus in Pa or inf, got {args.G!r}") from None
+    if not G > 0:
+        raise CLIError(f"--G must be positive, got {args.G!r}")
+    rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, shear_rate_ref=args.shear_rate_ref,
+                   progress=None if args.json else (lambda m: print("  " + m, flush=True)))
+    files = write_report(rep, data, args.out)
+    rep["files"] = files
+    a, b = rep["after"], rep["base"]
+    lines = [f"{args.out}: {rep['verdict']}",
+             f"  chi2/dof {b['chi2_dof']:.3g} -> {a['chi2_dof']:.3g} (fitted rows); report {files['markdown']}"]
+    emit(rep, args.json, lines)
+    return 0
+
+
 def add_parsers(sub, wrap):
+    pl = sub.add_parser("loop", help="closed loop: fit, find the residual, trace it to an effect, add it, report")
+    pl.add_argument("--data", required=True, help="loop measurement CSV (inference/loop.py: kind, dP_Pa, ...)")
+    pl.add_argument("--out", required=True, help="output directory (report.json, report.md, residuals.png)")
+    pl.add_argument("--G", default="inf", help="cell modulus in Pa, or inf for the liquid drop (default)")
+    pl.add_argument("--mu-prior", help="log-normal prior on mu as MEDIAN,LOG_SD (e.g. from an indentation calibration)")
+    pl.add_argument("--tensions", help="literature tensions for the gamma prior (default data/measured/cortical_tension.csv)")
+    pl.add_argument("--shear-rate-ref", type=float, default=1.0,
+                    help="rate (1/s) at which a shear-thinning cell's viscosity is its mu (default 1)")
+    pl.add_argument("--resolution", choices=["coarse", "default", "fine"], default="coarse")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=wrap(cmd_loop))
+
     pc = sub.add_parser("calibrate", help="posterior of G, mu, gamma per fMLP level from indentation data (emcee)")
     pc.add_argument("--data", action="append", required=True,
                     help="stiffness or force-curve CSV under data/measured/ (repeatable)")

@@ -272,7 +272,7 @@ def _check_store_writable(path: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="transit", description="Neutrophil transit toolkit (after Bathe et al. 2002).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn,calibrate}")
+    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn,calibrate,loop}")
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")

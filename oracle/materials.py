@@ -172,3 +172,109 @@ class ConstantTension:
 
     def scaled(self, stress_ref: float, length_ref: float) -> "ConstantTension":
         return ConstantTension(self.gamma / (stress_ref * length_ref))
+
+
+def shear_rate(grad: np.ndarray) -> np.ndarray:
+    """Equivalent shear rate γ̇ = √(2 D:D) of velocity gradients (..., 5) (the θθ part
+    included); γ̇ of simple shear at rate k is k, of uniaxial extension at rate ε̇ is √3 ε̇."""
+    D = rate_of_deformation(grad)
+    return np.sqrt(2.0 * (D[..., 0] ** 2 + D[..., 1] ** 2 + 2.0 * D[..., 2] ** 2 + D[..., 3] ** 2))
+
+
+@dataclass(frozen=True)
+class ShearThinning:
+    """Shear-thinning (power-law) Maxwell cytoplasm (Tsai, Frank & Waugh 1993):
+
+        μ(γ̇) = μ (γ̇_s / rate_ref)^(−b),   γ̇_s = √(γ̇² + rate_floor²),   λ(γ̇) = μ(γ̇) / G,
+
+    i.e. the paper's Maxwell body (UCM, :class:`Maxwell`) whose viscosity follows the
+    local equivalent shear rate γ̇ = √(2 D:D). ``b = 0`` is exactly :class:`Maxwell`
+    (and :class:`Newtonian` with G = ∞); ``rate_floor`` (default 1e-3 rate_ref) keeps the
+    viscosity finite where the fluid is at rest (at most μ (rate_ref/rate_floor)^b).
+
+    Time discretisation as :class:`Maxwell`, with μ_eff and β per quadrature point from
+    the step's own rate: the solver iterates each step (Picard) until the viscosity field
+    it assembled agrees with the rate it computed (:meth:`CellSolver.step`).
+    """
+
+    mu: float
+    G: float
+    b: float
+    rate_ref: float
+    rate_floor: float | None = None
+
+    has_history = True
+    rate_dependent = True
+
+    def __post_init__(self):
+        if not (0.0 <= self.b < 1.0):
+            raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
+        if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
+            raise ValueError(f"rate_ref must be positive and finite, got {self.rate_ref!r}")
+
+    @property
+    def floor(self) -> float:
+        return 1e-3 * self.rate_ref if self.rate_floor is None else self.rate_floor
+
+    def viscosity(self, grad: np.ndarray | None) -> np.ndarray | float:
+        """μ(γ̇) at the rates of ``grad`` (..., 5); ``None`` (no rate known yet) gives μ
+        at the reference rate."""
+        if grad is None or self.b == 0.0:
+            return self.mu
+        g = np.sqrt(shear_rate(grad) ** 2 + self.floor ** 2)
+        return self.mu * (g / self.rate_ref) ** (-self.b)
+
+    def coefficients(self, dt: float, grad: np.ndarray | None):
+        """(μ_eff, β) of the step, scalars or per-point arrays: τ_{n+1} = 2 μ_eff D + β F τ_n Fᵀ."""
+        mu = self.viscosity(grad)
+        if not math.isfinite(self.G):
+            return mu, 0.0
+        lam = mu / self.G
+        return mu * dt / (lam + dt), lam / (lam + dt)
+
+    def effective_viscosity(self, dt: float, grad: np.ndarray | None = None):
+        return self.coefficients(dt, grad)[0]
+
+    def scaled(self, stress_ref: float, time_ref: float) -> "ShearThinning":
+        floor = None if self.rate_floor is None else self.rate_floor * time_ref
+        return ShearThinning(self.mu / (stress_ref * time_ref), self.G / stress_ref, self.b,
+                             self.rate_ref * time_ref, floor)
+
+
+def integrate_homogeneous_rate_law(law: ShearThinning, grad_of_t, t_end: float, dt: float):
+    """:func:`integrate_homogeneous` for a rate-dependent law (viscosity from the step's
+    own rate, as the solver converges it)."""
+    n = int(round(t_end / dt))
+    t = np.linspace(0.0, n * dt, n + 1)
+    tau = np.zeros((n + 1, 4))
+    for k in range(n):
+        g = np.asarray(grad_of_t(t[k] + dt), dtype=float)
+        mu_eff, beta = law.coefficients(dt, g)
+        tau[k + 1] = 2.0 * mu_eff * rate_of_deformation(g) + beta * push_forward(tau[k], step_deformation(g, dt))
+    return t, tau
+
+
+@dataclass(frozen=True)
+class DilationTension:
+    """Cortical tension that rises with the dilation of the cell's surface area:
+
+        γ(A) = γ0 (1 + K (A/A0 − 1))  for A ≥ A0,   γ0 below,
+
+    (an area-expansion stiffening of the cortex; K = 0 is :class:`ConstantTension`).
+    ``area0`` is the resting area (scaled units inside the solver)."""
+
+    gamma0: float
+    K: float
+    area0: float
+
+    def __post_init__(self):
+        if not (self.K >= 0 and math.isfinite(self.K)):
+            raise ValueError(f"dilation modulus K must be non-negative and finite, got {self.K!r}")
+        if not (self.area0 > 0):
+            raise ValueError(f"area0 must be positive, got {self.area0!r}")
+
+    def tension(self, area: float) -> float:
+        return self.gamma0 * (1.0 + self.K * max(area / self.area0 - 1.0, 0.0))
+
+    def scaled(self, stress_ref: float, length_ref: float) -> "DilationTension":
+        return DilationTension(self.gamma0 / (stress_ref * length_ref), self.K, self.area0 / length_ref**2)

@@ -42,7 +42,7 @@ from scipy.optimize import nnls
 from skfem import BilinearForm
 
 from .fem import LinearSolveError, TaylorHood, reference
-from .materials import push_forward, step_deformation
+from .materials import push_forward, rate_of_deformation, step_deformation
 from .geometry import RigidBody
 from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds, spline_mids
 
@@ -230,8 +230,15 @@ class CellSolver:
         load: PressureLoad | None = None,
         resolution: Resolution | None = None,
         candidate_distance: float | None = None,
+        film: float = 0.0,
     ):
+        if not (film >= 0 and math.isfinite(film)):
+            raise ValueError(f"film drag coefficient must be non-negative and finite, got {film!r}")
         self.material = material
+        # plasma lubrication film on the wetted (contact) surface: traction −film·u
+        # (a Couette film μ_plasma/δ against a wall at rest; scaled units)
+        self.film = float(film)
+        self.picard_iterations: list[int] = []
         self.tension = tension
         self.bodies = list(bodies or [])
         self.load = load
@@ -298,13 +305,15 @@ class CellSolver:
             mesh._cache["space"] = th
         return th
 
-    def _assemble(self, mesh: CellMesh, dt: float, t: float, contact_prev, prestress: np.ndarray | None = None):
+    def _assemble(self, mesh: CellMesh, dt: float, t: float, contact_prev, prestress: np.ndarray | None = None,
+                  mu: np.ndarray | float | None = None):
         """Assemble the step's saddle-point matrix on the free dofs (u_r = 0 on the axis
         eliminated) and its right-hand side; ``prestress`` (ne, nq, 4) is a known extra
         stress (history laws), moved to the right-hand side as −∫ σ₀ : ∇v r dA."""
         th = self.space(mesh)
         geo = mesh._cache.pop("geo", None) or th.geometry(mesh.p, mesh.mid)
-        mu = self.material.effective_viscosity(dt)
+        if mu is None:
+            mu = self.material.effective_viscosity(dt)
         A_el = th.volume_matrices(geo, mu)
         W = geo["W"]
         nu, npr = th.nu, th.nv
@@ -344,6 +353,14 @@ class CellSolver:
         mss = np.einsum("nq,iq,jq->nij", w * r * J, N, N)  # u v r ds
         Krr = dt * gamma * (kss + khoop) + self.res.drag * mss
         Kzz = dt * gamma * kss + self.res.drag * mss
+        if self.film > 0.0 and contact_prev is not None and contact_prev.any():
+            # lubrication film where the cell wets a wall: −film·u on the wetted share of
+            # each edge (its three chain nodes' contact flags); the normal part acts only
+            # when the cell leaves the wall (the contact condition fixes u·n otherwise)
+            c = contact_prev.astype(float)
+            wet = (c[0:-1:2] + 2.0 * c[1::2] + c[2::2]) / 4.0
+            Krr = Krr + self.film * wet[:, None, None] * mss
+            Kzz = Kzz + self.film * wet[:, None, None] * mss
         # vanishing pressure regularisation (quasi-definite LDLᵀ), relative to the
         # viscous diagonal; removed again by iterative refinement in TaylorHood.solve
         eps = th.eps_rel * float(np.mean(np.abs(A_el[np.arange(12), np.arange(12)])))
@@ -355,7 +372,29 @@ class CellSolver:
         """The unregularised free-dof step matrix of an assembly (for tests and checks)."""
         return asm["space"].unregularised(asm["data"], asm["eps"])
 
+    picard_tol = 1e-2  # max |Δ log μ| between the assembled and the computed viscosity
+    picard_max = 12
+
     def step(self, state: CellState, dt: float) -> StepResult:
+        """One time step. A rate-dependent material (``rate_dependent``) is iterated
+        (Picard): assemble with μ from the last rate, solve, recompute μ from the new
+        rate, until they agree to ``picard_tol`` in log μ (counted in
+        ``picard_iterations``); the stress of the accepted iterate is the one it solved."""
+        if not getattr(self.material, "rate_dependent", False):
+            return self._step(state, dt, None)
+        g = state.grad
+        for it in range(1, self.picard_max + 1):
+            coef = self.material.coefficients(dt, g)
+            res = self._step(state, dt, coef, rate_grad=g)
+            mu_used = np.broadcast_to(self.material.viscosity(g), res.grad.shape[:-1])
+            change = float(np.max(np.abs(np.log(self.material.viscosity(res.grad) / mu_used))))
+            if change < self.picard_tol:
+                break
+            g = res.grad  # the error contracts by about b per iteration
+        self.picard_iterations.append(it)
+        return res
+
+    def _step(self, state: CellState, dt: float, coef, rate_grad=None) -> StepResult:
         history = getattr(self.material, "has_history", False)
         tau_hat = None
         if history and state.tau is not None:
@@ -364,8 +403,15 @@ class CellSolver:
                 tau_hat = push_forward(state.tau, step_deformation(state.grad, dt))
             else:
                 tau_hat = state.tau
-        pre = self.material.prestress(tau_hat, dt) if tau_hat is not None else None
-        asm = self._assemble(state.mesh, dt, state.t, state.contact, prestress=pre)
+        mu_eff = None
+        if coef is None:
+            pre = self.material.prestress(tau_hat, dt) if tau_hat is not None else None
+        else:
+            mu_eff, beta = coef
+            pre = None
+            if tau_hat is not None:
+                pre = (beta[..., None] if np.ndim(beta) else beta) * tau_hat
+        asm = self._assemble(state.mesh, dt, state.t, state.contact, prestress=pre, mu=mu_eff)
         th = asm["space"]
         rhs, pos, nu, ntot = asm["rhs"], asm["pos"], asm["nu"], asm["ntot"]
         try:
@@ -468,7 +514,12 @@ class CellSolver:
             elif self.res.convect == "post":
                 # convect with the step's own deformation, after the solve
                 tau_hat = push_forward(state.tau, step_deformation(grad, dt))
-            tau_new = self.material.stress(grad, tau_hat, dt)
+            if coef is None:
+                tau_new = self.material.stress(grad, tau_hat, dt)
+            else:
+                m = mu_eff[..., None] if np.ndim(mu_eff) else mu_eff
+                bt = coef[1][..., None] if np.ndim(coef[1]) else coef[1]
+                tau_new = 2.0 * m * rate_of_deformation(grad) + bt * tau_hat
         return StepResult(
             tau=tau_new,
             grad=grad,

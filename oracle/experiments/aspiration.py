@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import Pipette
-from ..materials import ConstantTension, Newtonian
+from ..effects import Effects, components
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
 from ..units import ParameterError
@@ -48,6 +48,8 @@ class AspirationResult:
     steps: int = 0
     wall_s: float = 0.0
     volume_drift: float = float("nan")
+    curve_final: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))  # surface vertices at the end (R_cell)
+    area_final: float = float("nan")  # surface area at the end / R_cell²
     oracle_version: str = __version__
 
     def summary(self) -> dict:
@@ -58,7 +60,16 @@ class AspirationResult:
 
 
 def run_aspiration(R_star: float, a_star: float, gamma_star: float, resolution: str | Resolution = "default",
-                   t_star_max: float = 200.0) -> AspirationResult:
+                   t_star_max: float = 200.0, G_star: float = math.inf, effects: Effects | None = None,
+                   mu: float = 1.0, dP: float = 1.0, R_cell: float = 1.0, material=None,
+                   snap_speed: float = 1.0e3) -> AspirationResult:
+    """Aspiration in scaled form (lengths / R_cell, stresses / ΔP, times / (μ/ΔP)):
+    R* = R_p/R_cell, a* = edge radius / R_cell, γ* = γ/(ΔP R_p), G* = G/ΔP (∞: the
+    Newtonian liquid drop). ``effects`` are dimensional (:mod:`oracle.effects`): their
+    scaled size needs the cell's μ (Pa·s), ΔP (Pa) and R_cell (m), which default to 1
+    (then the scaled and the SI numbers coincide); :func:`aspirate` passes them.
+    ``material`` replaces the cell's law (scaled units) by a user's own, e.g. one
+    outside the effects library."""
     t_wall = time.perf_counter()
     for name, v, lo, hi in (("R*", R_star, 0.0, 1.0), ("a*", a_star, 0.0, math.inf)):
         if not (math.isfinite(v) and lo < v < hi):
@@ -68,9 +79,16 @@ def run_aspiration(R_star: float, a_star: float, gamma_star: float, resolution: 
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
     # scaled: length R_cell, stress ΔP, time μ/ΔP; γ/(ΔP R_cell) = γ* R*
     body = Pipette(R_star, a_star)
-    tension = ConstantTension(gamma_star * R_star)
+    if not (G_star > 0):
+        raise ParameterError(f"G* must be positive (inf: Newtonian), got {G_star!r}")
+    # scaled components: stress unit ΔP, length unit R_cell, time unit μ/ΔP
+    law = material
+    material, tension, film = components(mu, G_star * dP, gamma_star * R_star * dP * R_cell, effects,
+                                         stress_ref=dP, length_ref=R_cell, area0=4.0 * math.pi)
+    if law is not None:
+        material = law(mu, dP) if callable(law) else law
     load = TransitPressure(1.0, body, touch_tol=1e-9)
-    solver = CellSolver(Newtonian(1.0), tension, bodies=[body], load=load, resolution=res)
+    solver = CellSolver(material, tension, bodies=[body], load=load, resolution=res, film=film)
     # start below the mouth: the sphere touching the rounded edge
     state = solver.initial_state(sphere_curve(64, 1.0, -1.0 - a_star))
     _touch(state, body)
@@ -99,18 +117,74 @@ def run_aspiration(R_star: float, a_star: float, gamma_star: float, resolution: 
                                 wall_s=time.perf_counter() - t_wall)
     h = log.arrays()
     t, Lp = h["t"], h["z_front"]
+    snapped = decision.status == "failed" and len(t) > 1 and h["max_speed"][-1] > snap_speed
+    if snapped:
+        # as in transit: a Maxwell cell with no elastic equilibrium in the mouth (ΔP well
+        # above G) jumps in; the time step collapses while the surface races
+        decision = Decision(True, "entered", f"elastic snap-through: the time step collapsed ({decision.reason}) "
+                            f"while the surface moved at {h['max_speed'][-1]:.3g} ΔP R/μ (> {snap_speed:g}) at "
+                            f"t*={t[-1]:.3g} with L_p = {Lp[-1]:.3f} R_cell; the entry time is the time reached")
     out = AspirationResult(decision.status, decision.reason, R_star, a_star, gamma_star, t_star=t, Lp=Lp,
-                           steps=len(t) - 1, wall_s=0.0, volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))))
+                           steps=len(t) - 1, wall_s=0.0, volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))),
+                           curve_final=state.mesh.curve.X.copy(), area_final=float(state.mesh.curve.area()))
     if decision.status == "entered":
         out.entry_time_star = float(t[-1])
         # the liquid-drop relation describes the steady entry once the projection is a
         # cylinder: fit dL_p/dt for R_p <= L_p <= 0.9 R_cell
         lo, hi = R_star, 0.9
         w = (Lp >= lo) & (Lp <= hi)
-        if w.sum() >= 5:
+        if snapped:
+            # the jump completes the entry at once: the mean rate from the start
+            out.rate = float((1.0 - Lp[0]) / max(t[-1], 1e-300))
+            out.fit_range = (float(Lp[0]), 1.0)
+        elif w.sum() >= 5:
             out.rate = float(np.polyfit(t[w], Lp[w], 1)[0])
             out.fit_range = (lo, hi)
             dP_crit = 2.0 * gamma_star * R_star * (1.0 / R_star - 1.0)  # scaled: 2γ(1/R_p − 1/R_cell)
             out.m_eff = float(R_star * (1.0 - dP_crit) / (out.rate * (1.0 - R_star)))
     out.wall_s = time.perf_counter() - t_wall
     return out
+
+
+APP_M = 6.0  # the liquid-drop relation's m (Yeung & Evans 1989; DATA.md)
+
+
+@dataclass
+class DimensionalAspiration:
+    """An aspiration in SI units: t (s), L_p (m), and the apparent viscosity μ_app (Pa·s)
+    by the liquid-drop relation of DATA.md with m = 6 applied to the model's own entry
+    rate: what an experimenter would report from this run."""
+
+    scaled: AspirationResult
+    t: np.ndarray
+    Lp: np.ndarray
+    rate: float  # m/s
+    mu_app: float
+    dP_crit: float
+
+    @property
+    def status(self) -> str:
+        return self.scaled.status
+
+
+def aspirate(R_p: float, R_cell: float, dP: float, mu: float, gamma: float, G: float = math.inf,
+             edge: float = 0.25, effects: Effects | None = None, resolution: str | Resolution = "default",
+             t_star_max: float = 200.0, material=None) -> DimensionalAspiration:
+    """Micropipette aspiration, SI inputs: pipette radius R_p (m), cell radius R_cell (m),
+    excess pressure dP (Pa), viscosity mu (Pa·s; with shear-thinning its value at
+    ``effects.shear_rate_ref``), cortical tension gamma (N/m), modulus G (Pa; ∞ for the
+    liquid drop), mouth edge radius ``edge`` as a fraction of R_cell. ``material``: a
+    law of the user's own, or a callable (mu, dP) -> law in the scaled units."""
+    for name, v in (("R_p", R_p), ("R_cell", R_cell), ("dP", dP), ("mu", mu)):
+        if not (math.isfinite(v) and v > 0):
+            raise ParameterError(f"{name} must be positive and finite, got {v!r}")
+    if not (math.isfinite(gamma) and gamma >= 0):
+        raise ParameterError(f"gamma must be non-negative and finite, got {gamma!r}")
+    R_star = R_p / R_cell
+    res = run_aspiration(R_star, edge, gamma / (dP * R_p), resolution=resolution, t_star_max=t_star_max,
+                         G_star=G / dP, effects=effects, mu=mu, dP=dP, R_cell=R_cell, material=material)
+    T = mu / dP
+    dP_crit = 2.0 * gamma * (1.0 / R_p - 1.0 / R_cell)
+    rate = res.rate * R_cell / T if math.isfinite(res.rate) else float("nan")
+    mu_app = R_p * (dP - dP_crit) / (APP_M * rate * (1.0 - R_star)) if math.isfinite(rate) else float("nan")
+    return DimensionalAspiration(res, res.t_star * T, res.Lp * R_cell, rate, mu_app, dP_crit)

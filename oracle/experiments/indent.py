@@ -32,7 +32,7 @@ from scipy.integrate import trapezoid
 
 from .. import __version__
 from ..geometry import FlatPunch, Plane
-from ..materials import ConstantTension, Maxwell
+from ..effects import components
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
 from ..units import ParameterError
@@ -135,7 +135,10 @@ def effective_resolution(protocol: IndentProtocol, resolution: str | Resolution 
 
 
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
-               on_step=None) -> IndentResult:
+               on_step=None, effects=None) -> IndentResult:
+    """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
+    the paper's model (shear-thinning, dilation tension; a film has no wall to act on here
+    except the indenter and the substrate, whose contact it drags)."""
     t_wall = time.perf_counter()
     protocol.validate()
     res = effective_resolution(protocol, resolution, steps_per_stroke)
@@ -145,9 +148,9 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     punch = FlatPunch(protocol.indenter_radius, protocol.corner_radius, L,
                       speeds=(-protocol.speed, protocol.speed), switch_times=(protocol.t_turn,)).scaled(L, tau)
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
-    material = Maxwell(1.0, 1.0)
-    tension = ConstantTension(protocol.gamma).scaled(S, L)
-    solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res)
+    material, tension, film = components(protocol.mu, protocol.G, protocol.gamma, effects, stress_ref=S,
+                                         length_ref=L, area0=4.0 * math.pi)
+    solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res, film=film)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau
     t_end = 2 * t_turn

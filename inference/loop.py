@@ -1,0 +1,579 @@
+"""The closed loop: residual → missing effect → added effect → error before and after.
+
+1. **Fit** the base model (the paper's: Maxwell or liquid-drop cell, constant tension,
+   inviscid plasma) to the measurements by weighted least squares with the priors as
+   extra residuals (MAP), with a Laplace (Gauss–Newton) posterior around it.
+2. **Test** for misfit: χ² of the standardised residuals against χ²(n − k), and a
+   score test per candidate effect (Bonferroni over the candidates).
+3. **Trace**: the score test of each candidate effect at its null value. Its signature
+   s = ∂(prediction)/∂θ at θ = 0 (one FE run per condition, one-sided: effects act in one
+   direction), whitened and projected off the base parameters' Jacobian, gives
+   S = (s⊥ᵀ r)² / s⊥ᵀ s⊥ ~ χ²₁ under the base model, and the share of χ² it can explain,
+   S / χ². A candidate whose signature points the wrong way (s⊥ᵀ r ≤ 0) explains nothing.
+4. **Add** the leading candidates (positive score, best first, at most ``max_refits``),
+   refit each, and compare with the base model: ΔAIC with its standard error from the
+   pointwise χ² differences (as for LOO differences), and a Laplace Bayes factor.
+   The chosen effect is the best refit whose remaining χ² is within the noise
+   (p ≥ ``alpha``) and that beats the base model; if no refit removes the misfit, the
+   loop says that no candidate explains the residual, rather than blaming the best one.
+5. **Report** RMS and χ²/dof before and after, on the fitted and on the held-out
+   measurements, and the chosen effect's posterior.
+
+Forward model: the FE oracle itself (:func:`oracle.experiments.aspiration.aspirate`,
+:func:`oracle.experiments.indent.run_indent`), cached per parameter point. For a liquid-drop
+cell (G = ∞) the viscosity enters only as a time scale (exactly, also with a power-law
+cytoplasm: t ∝ μ^{1/(1−b)}, and with the film given relative to μ), so the FE runs are
+made once per (γ, effect) and μ is mapped analytically.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, stats
+
+from oracle.effects import Effects
+from oracle.experiments.aspiration import aspirate
+from oracle.experiments.indent import IndentProtocol, run_indent
+
+from .data import DataError, _num, _read
+
+KINDS = {"Lp": "aspirated length L_p (µm) at time t_s", "mu_app": "apparent viscosity (Pa·s) by the m = 6 relation",
+         "stiffness": "indentation stiffness (nN/µm), Worthen 1989 protocol"}
+
+
+# --------------------------------------------------------------------------- data
+@dataclass
+class Measurements:
+    """Rows of a loop data file (CSV, ``#`` comment lines are notes). Columns: ``kind``
+    (Lp | mu_app | stiffness), ``dP_Pa``, ``R_p_um``, ``R_cell_um``, ``t_s`` (Lp only),
+    ``value``, ``sigma`` (standard error, same unit as value), ``role`` (fit | heldout),
+    ``source``. Indentation rows use R_cell_um and ignore dP_Pa, R_p_um, t_s."""
+
+    kind: np.ndarray
+    dP: np.ndarray  # Pa
+    R_p: np.ndarray  # m
+    R_cell: np.ndarray  # m
+    t: np.ndarray  # s
+    value: np.ndarray
+    sigma: np.ndarray
+    role: np.ndarray
+    source: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    path: str = ""
+
+    def __len__(self):
+        return len(self.value)
+
+    def subset(self, mask) -> "Measurements":
+        m = np.asarray(mask, dtype=bool)
+        return Measurements(self.kind[m], self.dP[m], self.R_p[m], self.R_cell[m], self.t[m], self.value[m],
+                            self.sigma[m], self.role[m], [s for s, k in zip(self.source, m) if k], self.notes, self.path)
+
+    def write(self, path, notes=()):
+        with open(path, "w", newline="") as fh:
+            for n in list(notes) or self.notes:
+                fh.write(f"# {n}\n")
+            w = csv.writer(fh)
+            w.writerow(["kind", "dP_Pa", "R_p_um", "R_cell_um", "t_s", "value", "sigma", "role", "source"])
+            for i in range(len(self)):
+                w.writerow([self.kind[i], f"{self.dP[i]:.6g}", f"{self.R_p[i] * 1e6:.6g}", f"{self.R_cell[i] * 1e6:.6g}",
+                            f"{self.t[i]:.6g}", f"{self.value[i]:.6g}", f"{self.sigma[i]:.6g}", self.role[i],
+                            self.source[i] if self.source else ""])
+
+
+def read_measurements(path) -> Measurements:
+    need = ["kind", "dP_Pa", "R_p_um", "R_cell_um", "t_s", "value", "sigma", "role"]
+    rows, notes = _read(path, need)
+    out = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source")}
+    for i, row in enumerate(rows, start=1):
+        kind = (row["kind"] or "").strip()
+        if kind not in KINDS:
+            raise DataError(f"{path}: row {i}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        role = (row["role"] or "").strip()
+        if role not in ("fit", "heldout"):
+            raise DataError(f"{path}: row {i}: role must be fit or heldout, got {role!r}")
+        asp = kind != "stiffness"
+        out["kind"].append(kind)
+        out["role"].append(role)
+        out["dP"].append(_num(path, i, row, "dP_Pa", positive=asp) if asp else float("nan"))
+        out["R_p"].append(_num(path, i, row, "R_p_um", positive=asp) * 1e-6 if asp else float("nan"))
+        out["R_cell"].append(_num(path, i, row, "R_cell_um", positive=True) * 1e-6)
+        out["t"].append(_num(path, i, row, "t_s", positive=True) if kind == "Lp" else float("nan"))
+        out["value"].append(_num(path, i, row, "value", positive=True))
+        out["sigma"].append(_num(path, i, row, "sigma", positive=True))
+        out["source"].append((row.get("source") or "").strip())
+        if asp and out["R_p"][-1] >= out["R_cell"][-1]:
+            raise DataError(f"{path}: row {i}: the pipette (R_p) must be narrower than the cell (R_cell)")
+    arr = {k: np.array(v) if k != "source" else v for k, v in out.items()}
+    return Measurements(arr["kind"], arr["dP"], arr["R_p"], arr["R_cell"], arr["t"], arr["value"], arr["sigma"],
+                        arr["role"], arr["source"], notes, str(path))
+
+
+# --------------------------------------------------------------------------- candidates
+@dataclass(frozen=True)
+class Candidate:
+    """One effect of the library as the loop sees it: the loop parameter, its null value
+    (0), its upper bound, the step of its one-sided signature and the map to
+    :class:`oracle.effects.Effects` (``film_rel`` = film R_cell / μ, so that the film
+    keeps the viscosity's time-scale similarity)."""
+
+    name: str
+    label: str
+    upper: float
+    step: float
+
+    def effects(self, value: float, mu: float, R_cell: float, base: Effects) -> Effects:
+        d = base.as_dict()
+        if self.name == "shear_b":
+            d["shear_b"] = value
+        elif self.name == "dilation_K":
+            d["dilation_K"] = value
+        elif self.name == "film_rel":
+            d["film"] = value * mu / R_cell
+        else:  # pragma: no cover - the library below is closed
+            raise KeyError(self.name)
+        return Effects(**d)
+
+
+LIBRARY = (
+    Candidate("shear_b", "shear-thinning cytoplasm, power-law index b", 0.8, 0.05),
+    Candidate("dilation_K", "tension rising with area dilation, K", 60.0, 1.0),
+    Candidate("film_rel", "plasma lubrication film, (μ_p/δ) R_cell/μ", 20.0, 0.5),
+)
+
+
+def candidate(name: str) -> Candidate:
+    for c in LIBRARY:
+        if c.name == name:
+            return c
+    raise KeyError(f"unknown effect {name!r}; the library has {', '.join(c.name for c in LIBRARY)}")
+
+
+# --------------------------------------------------------------------------- forward model
+@dataclass
+class Forward:
+    """Predictions of a measurement set from the FE oracle. Parameters: ``log_mu``
+    (Pa·s; with shear-thinning the viscosity at 1/s), ``log_gamma`` (N/m), ``log_G`` (Pa,
+    only if ``G`` is None: fitted) and the effects in ``effects`` (names of
+    :data:`LIBRARY`). ``G`` fixed (∞: liquid drop)."""
+
+    data: Measurements
+    effects: tuple = ()
+    G: float | None = math.inf
+    edge: float = 0.25
+    resolution: str = "coarse"
+    mu_ref: float = 100.0
+    indent_resolution: str = "coarse"
+    shear_rate_ref: float = 1.0  # 1/s: the rate at which a shear-thinning μ is the cell's μ
+    n_fe: int = 0
+    _cache: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        base = ["log_mu", "log_gamma"] + (["log_G"] if self.G is None else [])
+        return base + list(self.effects)
+
+    def unpack(self, x):
+        p = dict(zip(self.names, x))
+        mu, gamma = math.exp(p["log_mu"]), math.exp(p["log_gamma"])
+        G = math.exp(p["log_G"]) if self.G is None else self.G
+        return p, mu, gamma, G
+
+    def _eff(self, p, mu, R_cell):
+        e = Effects(shear_rate_ref=self.shear_rate_ref)
+        for n in self.effects:
+            e = candidate(n).effects(max(p[n], 0.0), mu, R_cell, e)
+        return e
+
+    def _aspiration(self, dP, R_p, R_cell, mu, gamma, G, p):
+        scal = math.isinf(G)
+        mu_run = self.mu_ref if scal else mu
+        eff = self._eff(p, mu_run, R_cell)
+        key = ("asp", dP, R_p, R_cell, round(math.log(gamma), 10), None if scal else round(math.log(mu), 10),
+               None if scal else G, tuple(round(max(p[n], 0.0), 10) for n in self.effects))
+        if key not in self._cache:
+            r = aspirate(R_p, R_cell, dP, mu_run, gamma, G=G, edge=self.edge, effects=eff, resolution=self.resolution)
+            self.n_fe += 1
+            self._cache[key] = (r.t.copy(), r.Lp.copy(), r.mu_app, r.status, r.scaled.reason)
+        t, Lp, mu_app, status, reason = self._cache[key]
+        # time-scale similarity of the liquid drop: t ∝ μ^{1/(1−b)}
+        k = (mu / self.mu_ref) ** (1.0 / (1.0 - eff.shear_b)) if scal else 1.0
+        return t * k, Lp, mu_app * k, status
+
+    def _indent(self, R_cell, mu, gamma, G, p):
+        eff = self._eff(p, mu, R_cell)
+        key = ("ind", R_cell, round(math.log(mu), 10), round(math.log(gamma), 10), round(math.log(G), 10),
+               tuple(round(max(p[n], 0.0), 10) for n in self.effects))
+        if key not in self._cache:
+            r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell), resolution=self.indent_resolution,
+                           effects=eff)
+            self.n_fe += 1
+            self._cache[key] = r.stiffness * 1e3 if r.status == "ok" else float("nan")
+        return self._cache[key]
+
+    def predict(self, x, data: Measurements | None = None) -> np.ndarray:
+        d = self.data if data is None else data
+        p, mu, gamma, G = self.unpack(x)
+        out = np.empty(len(d))
+        for i in range(len(d)):
+            if d.kind[i] == "stiffness":
+                if math.isinf(G):
+                    raise ValueError("stiffness data need a finite G (a liquid drop has no indentation stiffness)")
+                out[i] = self._indent(d.R_cell[i], mu, gamma, G, p)
+                continue
+            t, Lp, mu_app, status = self._aspiration(d.dP[i], d.R_p[i], d.R_cell[i], mu, gamma, G, p)
+            if d.kind[i] == "Lp":
+                out[i] = np.interp(d.t[i], t, Lp) * 1e6 if len(t) else float("nan")
+            else:
+                out[i] = mu_app if status == "entered" else float("nan")
+        return out
+
+
+# --------------------------------------------------------------------------- fitting
+@dataclass
+class Prior:
+    """Gaussian priors on log parameters (mean, sd) and box bounds for all."""
+
+    gaussian: dict
+    bounds: dict
+
+    def residuals(self, names, x) -> np.ndarray:
+        out = [(x[i] - self.gaussian[n][0]) / self.gaussian[n][1] for i, n in enumerate(names) if n in self.gaussian]
+        if "log_lambda" in self.gaussian and "log_G" in names:
+            # the paper's assumption as a prior: λ = μ/G
+            m, s = self.gaussian["log_lambda"]
+            out.append((x[names.index("log_mu")] - x[names.index("log_G")] - m) / s)
+        return np.array(out)
+
+
+def default_prior(log_gamma=(math.log(27e-6), 0.35), log_mu=None, log_G=None) -> Prior:
+    g = {"log_gamma": log_gamma}
+    if log_mu is not None:
+        g["log_mu"] = log_mu
+    if log_G is not None:
+        g["log_G"] = log_G
+    bounds = {"log_mu": (math.log(1.0), math.log(1e4)), "log_gamma": (math.log(1e-6), math.log(2e-4)),
+              "log_G": (math.log(5.0), math.log(1e5))}
+    for c in LIBRARY:
+        bounds[c.name] = (0.0, c.upper)
+    return Prior(g, bounds)
+
+
+STEPS = {"log_mu": 0.01, "log_gamma": 0.03, "log_G": 0.02}
+
+
+@dataclass
+class Fit:
+    names: list
+    x: np.ndarray
+    cov: np.ndarray
+    chi2: float  # data part, fitted rows
+    n: int
+    k: int
+    resid: np.ndarray  # standardised, fitted rows
+    jac: np.ndarray  # whitened data Jacobian at x (n, k)
+    prior_chi2: float
+    log_evidence: float
+    pred: np.ndarray
+    success: bool
+    message: str
+
+    @property
+    def dof(self) -> int:
+        return max(self.n - self.k, 1)
+
+    @property
+    def p_value(self) -> float:
+        return float(stats.chi2.sf(self.chi2, self.dof))
+
+    def interval(self, name, level=0.95):
+        i = self.names.index(name)
+        sd = math.sqrt(max(self.cov[i, i], 0.0))
+        z = stats.norm.ppf(0.5 + level / 2)
+        return float(self.x[i]), float(self.x[i] - z * sd), float(self.x[i] + z * sd), sd
+
+
+def _jacobian(fun, x, names, bounds, f0):
+    J = np.empty((len(f0), len(x)))
+    for j, n in enumerate(names):
+        h = STEPS.get(n) or candidate(n).step
+        xp = x.copy()
+        if xp[j] + h > bounds[n][1]:
+            h = -h
+        xp[j] += h
+        J[:, j] = (fun(xp) - f0) / h
+    return J
+
+
+def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
+    d = fwd.data
+    fit_rows = d.role == "fit"
+    data = d.subset(fit_rows)
+    names = fwd.names
+    lo = np.array([prior.bounds[n][0] for n in names])
+    hi = np.array([prior.bounds[n][1] for n in names])
+    if x0 is None:
+        x0 = np.array([prior.gaussian.get(n, (0.5 * (prior.bounds[n][0] + prior.bounds[n][1]),))[0]
+                       if n.startswith("log_") else 0.0 for n in names])
+    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
+
+    def resid(x):
+        pred = fwd.predict(x, data)
+        r = (pred - data.value) / data.sigma
+        r = np.where(np.isfinite(r), r, 1e3)  # a blocked run where the cell entered
+        return np.concatenate([r, prior.residuals(names, x)])
+
+    def jac(x):
+        return _jacobian(resid, x, names, prior.bounds, resid(x))
+
+    sol = optimize.least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                                 max_nfev=max_iter, xtol=1e-6, ftol=1e-8)
+    x = sol.x
+    r_all = resid(x)
+    J_all = jac(x)
+    n = int(fit_rows.sum())
+    H = J_all.T @ J_all
+    cov = np.linalg.pinv(H)
+    chi2 = float(np.sum(r_all[:n] ** 2))
+    prior_chi2 = float(np.sum(r_all[n:] ** 2))
+    # Laplace evidence: Gaussian likelihood and priors, flat priors over the bounds of
+    # the parameters without a Gaussian one
+    log_norm = -np.sum(np.log(data.sigma * math.sqrt(2 * math.pi)))
+    log_prior_norm = 0.0
+    if "log_lambda" in prior.gaussian and "log_G" in names:
+        log_prior_norm -= math.log(prior.gaussian["log_lambda"][1] * math.sqrt(2 * math.pi))
+    for nme in names:
+        if nme == "log_mu" and "log_lambda" in prior.gaussian and "log_G" in names:
+            continue  # its prior is the one on λ = μ/G
+        if nme in prior.gaussian:
+            log_prior_norm -= math.log(prior.gaussian[nme][1] * math.sqrt(2 * math.pi))
+        else:
+            log_prior_norm -= math.log(prior.bounds[nme][1] - prior.bounds[nme][0])
+    sign, logdet = np.linalg.slogdet(cov)
+    log_ev = float(-0.5 * (chi2 + prior_chi2) + log_norm + log_prior_norm + 0.5 * len(x) * math.log(2 * math.pi)
+                   + 0.5 * (logdet if sign > 0 else -np.inf))
+    pred = fwd.predict(x, d)
+    return Fit(names, x, cov, chi2, n, len(x), r_all[:n], J_all[:n], prior_chi2, log_ev, pred, bool(sol.success),
+               str(sol.message))
+
+
+# --------------------------------------------------------------------------- trace
+def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
+    """Score test of ``cand`` at its null value around the base fit."""
+    data = fwd.data.subset(fwd.data.role == "fit")
+    probe = Forward(fwd.data, effects=tuple(fwd.effects) + (cand.name,), G=fwd.G, edge=fwd.edge,
+                    resolution=fwd.resolution, mu_ref=fwd.mu_ref, indent_resolution=fwd.indent_resolution,
+                    shear_rate_ref=fwd.shear_rate_ref, _cache=fwd._cache)
+    x1 = np.concatenate([base.x, [cand.step]])
+    s = (probe.predict(x1, data) - base.pred[fwd.data.role == "fit"]) / cand.step / data.sigma
+    fwd.n_fe += probe.n_fe
+    s = np.where(np.isfinite(s), s, 0.0)
+    J = base.jac
+    coef, *_ = np.linalg.lstsq(J, s, rcond=None)
+    s_perp = s - J @ coef
+    ss = float(s_perp @ s_perp)
+    proj = float(s_perp @ base.resid) * -1.0  # residual = pred − data: the effect must move pred towards data
+    S = proj**2 / ss if ss > 0 and proj > 0 else 0.0
+    return dict(effect=cand.name, label=cand.label, score=S, p_value=float(stats.chi2.sf(S, 1)) if S > 0 else 1.0,
+                share=S / base.chi2 if base.chi2 > 0 else 0.0, direction=1 if proj > 0 else -1,
+                signature_norm=math.sqrt(ss))
+
+
+# --------------------------------------------------------------------------- the loop
+def _errors(fwd, x, d, pred=None) -> dict:
+    pred = fwd.predict(x, d) if pred is None else pred
+    r = (pred - d.value) / d.sigma
+    ok = np.isfinite(r)
+    r = np.where(ok, r, 1e3)
+    rel = (pred - d.value) / d.value
+    return dict(n=int(len(d)), rms_std=float(np.sqrt(np.mean(r**2))) if len(d) else float("nan"),
+                chi2=float(np.sum(r**2)), rms_rel=float(np.sqrt(np.mean(np.where(ok, rel, 1.0) ** 2))) if len(d) else
+                float("nan"))
+
+
+def _fit_summary(fwd: Forward, f: Fit) -> dict:
+    out = dict(chi2=f.chi2, n=f.n, k=f.k, dof=f.dof, chi2_dof=f.chi2 / f.dof, p_value=f.p_value,
+               log_evidence=f.log_evidence, converged=f.success, params={})
+    for n in f.names:
+        m, lo, hi, sd = f.interval(n)
+        if n.startswith("log_"):
+            out["params"][n[4:]] = dict(median=math.exp(m), lo95=math.exp(lo), hi95=math.exp(hi))
+        else:
+            out["params"][n] = dict(median=m, lo95=max(lo, 0.0), hi95=hi, sd=sd)
+    d = fwd.data
+    out["pred"] = [float(v) for v in f.pred]
+    out["errors_fit"] = _errors(fwd, f.x, d.subset(d.role == "fit"), f.pred[d.role == "fit"])
+    out["errors_heldout"] = _errors(fwd, f.x, d.subset(d.role == "heldout"), f.pred[d.role == "heldout"]) \
+        if (d.role == "heldout").any() else None
+    return out
+
+
+def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
+             library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
+             alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0) -> dict:
+    """The whole loop on one data set; returns the report (a JSON-able dict)."""
+    say = progress or (lambda msg: None)
+    prior = prior or default_prior()
+    if not (data.role == "fit").any():
+        raise DataError(f"{data.path or 'data'}: no rows with role 'fit'")
+    fwd = Forward(data, (), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
+                  shear_rate_ref=shear_rate_ref)
+    say("fitting the base model")
+    base = fit(fwd, prior, x0=x0)
+    report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None)
+    say(f"base χ²/dof = {base.chi2 / base.dof:.3g} (p = {base.p_value:.3g}); tracing {len(library)} candidates")
+    scores = sorted((score(fwd, base, c) for c in library), key=lambda s: -s["score"])
+    report["candidates"] = scores
+    p_score = min(s["p_value"] for s in scores) if scores else 1.0
+    misfit = base.p_value < alpha or p_score < alpha / max(len(scores), 1)
+    report["misfit"] = dict(flagged=bool(misfit), chi2_p=base.p_value, min_score_p=p_score,
+                            bonferroni_alpha=alpha / max(len(scores), 1), alpha=alpha)
+    if not misfit:
+        report["verdict"] = "no misfit: the base model explains the data within the noise"
+        report["after"] = report["base"]
+        report["n_fe"] = fwd.n_fe
+        return report
+    lead = [s for s in scores if s["score"] > 0][:max_refits]
+    best = None
+    for s in lead:
+        cand = candidate(s["effect"])
+        say(f"refitting with {cand.name}")
+        fe = Forward(data, (cand.name,), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
+                     shear_rate_ref=shear_rate_ref, _cache=fwd._cache)
+        # start from the base fit with the effect at the size its score suggests
+        start = np.concatenate([base.x, [min(4 * cand.step, cand.upper)]])
+        f = fit(fe, prior, x0=start)
+        if f.chi2 + f.prior_chi2 > base.chi2 + base.prior_chi2:
+            # a local minimum worse than the null: restart from the base fit itself
+            f0 = fit(fe, prior, x0=np.concatenate([base.x, [0.0]]))
+            f = f0 if f0.chi2 + f0.prior_chi2 < f.chi2 + f.prior_chi2 else f
+        d_i = base.resid**2 - f.resid**2
+        n = len(d_i)
+        dAIC = float(np.sum(d_i) - 2.0)
+        se = float(math.sqrt(n * np.var(d_i))) if n > 1 else float("nan")
+        summ = _fit_summary(fe, f)
+        summ.update(effect=cand.name, label=cand.label, delta_aic=dAIC, delta_aic_se=se,
+                    log_bayes_factor=f.log_evidence - base.log_evidence, explains=bool(f.p_value >= alpha and dAIC > 0))
+        report["refits"].append(summ)
+        fwd.n_fe += fe.n_fe
+        if summ["explains"] and (best is None or f.chi2 < best["chi2"]):
+            best = summ
+    if best is None:
+        report["verdict"] = ("misfit, and no candidate in the library explains it: " +
+                             ("the best refit leaves χ²/dof = " + f"{min(r['chi2_dof'] for r in report['refits']):.3g}"
+                              if report["refits"] else "no candidate's signature points towards the data"))
+        report["after"] = report["base"]
+    else:
+        report["chosen"] = best["effect"]
+        report["verdict"] = f"misfit explained by {best['label']}"
+        report["after"] = best
+    report["n_fe"] = fwd.n_fe
+    return report
+
+
+# --------------------------------------------------------------------------- synthetic data
+def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effects | None = None,
+                         pressures=(40.0, 80.0, 160.0, 320.0), heldout=(), R_p: float = 2e-6,
+                         R_cell: float = 4.25e-6, n_times: int = 6, sigma_um: float = 0.05, seed: int = 0,
+                         resolution: str = "default", edge: float = 0.25, material=None,
+                         label: str = "") -> Measurements:
+    """L_p(t) at ``n_times`` times per pressure (10–85 % of each run's entry), from the
+    oracle with the given effects (or a ``material`` of the caller's own), with Gaussian
+    noise of ``sigma_um``. Pressures in ``heldout`` get role heldout. Labelled synthetic."""
+    rng = np.random.default_rng(seed)
+    rows = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source")}
+    for dP in list(pressures) + list(heldout):
+        r = aspirate(R_p, R_cell, dP, mu, gamma, edge=edge, effects=effects, resolution=resolution, material=material)
+        if r.status != "entered":
+            raise ValueError(f"synthetic aspiration at {dP:g} Pa did not enter ({r.scaled.reason})")
+        ts = np.linspace(0.10, 0.85, n_times) * r.t[-1]
+        Lp = np.interp(ts, r.t, r.Lp) * 1e6 + sigma_um * rng.standard_normal(n_times)
+        for t, v in zip(ts, Lp):
+            rows["kind"].append("Lp")
+            rows["dP"].append(dP)
+            rows["R_p"].append(R_p)
+            rows["R_cell"].append(R_cell)
+            rows["t"].append(float(t))
+            rows["value"].append(max(float(v), 1e-3))
+            rows["sigma"].append(sigma_um)
+            rows["role"].append("heldout" if dP in heldout else "fit")
+            rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
+    a = {k: np.array(v) if k != "source" else v for k, v in rows.items()}
+    note = (f"SYNTHETIC: oracle aspiration at mu={mu:g} Pa s, gamma={gamma:g} N/m, effects="
+            f"{(effects or Effects()).as_dict()}, resolution {resolution}, noise sd {sigma_um} um, seed {seed}")
+    return Measurements(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
+                        a["source"], [note])
+
+
+# --------------------------------------------------------------------------- report
+def plot_residuals(report: dict, data: Measurements, path) -> None:
+    """Standardised residuals (prediction − measurement)/σ of every row, before and after."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    before = (np.array(report["base"]["pred"]) - data.value) / data.sigma
+    after = (np.array(report["after"]["pred"]) - data.value) / data.sigma
+    x = np.arange(len(data))
+    held = data.role == "heldout"
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    ax.axhspan(-2, 2, color="0.9", label="±2σ")
+    ax.plot(x[~held], before[~held], "o", color="tab:red", label="base, fitted rows")
+    ax.plot(x[held], before[held], "o", mfc="none", color="tab:red", label="base, held out")
+    lab = report["chosen"] or "no effect added"
+    ax.plot(x[~held], after[~held], "s", color="tab:blue", label=f"after ({lab}), fitted")
+    ax.plot(x[held], after[held], "s", mfc="none", color="tab:blue", label="after, held out")
+    ax.axhline(0, color="k", lw=0.7)
+    ax.set_xlabel("measurement (row of the data file)")
+    ax.set_ylabel("(prediction − data) / σ")
+    ax.set_yscale("symlog", linthresh=3)
+    ax.set_title(report["verdict"][:90], fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(report: dict, data: Measurements, out_dir) -> dict:
+    """report.json, residuals.png and report.md in ``out_dir`` (made atomically per file)."""
+    import json
+    import os
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".report.json.tmp"
+    tmp.write_text(json.dumps(report, indent=1, default=float))
+    os.replace(tmp, out / "report.json")
+    plot_residuals(report, data, out / "residuals.png")
+    b, a = report["base"], report["after"]
+    lines = [f"# Closed loop on {data.path or 'data'}", "", f"Verdict: **{report['verdict']}**", "",
+             "| | χ²/dof (fitted) | p | RMS σ-units fitted | RMS σ-units held out | RMS relative held out |",
+             "|---|---|---|---|---|---|"]
+    for name, r in (("base model", b), ("after", a)):
+        h = r["errors_heldout"] or {}
+        lines.append(f"| {name} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['errors_fit']['rms_std']:.3g} | "
+                     f"{h.get('rms_std', float('nan')):.3g} | {h.get('rms_rel', float('nan')):.3g} |")
+    lines += ["", "Candidates (score test at the null, projected off the base parameters):", "",
+              "| effect | score S | p | share of χ² |", "|---|---|---|---|"]
+    for c in report["candidates"]:
+        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} |")
+    if report["refits"]:
+        lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 %] | explains |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in report["refits"]:
+            p = r["params"][r["effect"]]
+            lines.append(f"| {r['effect']} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['delta_aic']:.1f} ± "
+                         f"{r['delta_aic_se']:.1f} | {r['log_bayes_factor']:.1f} | {p['median']:.3g} "
+                         f"[{p['lo95']:.3g}, {p['hi95']:.3g}] | {r['explains']} |")
+    lines += ["", "Parameters after (median and 95 % Laplace interval):", ""]
+    for k, v in a["params"].items():
+        lines.append(f"- {k}: {v['median']:.4g} [{v['lo95']:.4g}, {v['hi95']:.4g}]")
+    lines += ["", "![residuals](residuals.png)", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return dict(json=str(out / "report.json"), figure=str(out / "residuals.png"), markdown=str(out / "report.md"))

@@ -1,0 +1,83 @@
+"""Effects beyond the paper's model, each switchable with its own parameters (issue 7).
+
+All off (the default :class:`Effects`) is the paper's model: a Maxwell cell (or its
+Newtonian limit) with constant cortical tension and inviscid plasma. Each effect is a
+physical ingredient of the oracle, not a correction of its outputs:
+
+* ``shear_b`` (with ``shear_rate_ref`` in 1/s): shear-thinning cytoplasm,
+  μ(γ̇) = μ (γ̇/γ̇_ref)^(−b) (Tsai, Frank & Waugh 1993: b ≈ 0.52, γ̇_ref = 1 s⁻¹), the
+  cell's μ being its viscosity at γ̇_ref (:class:`oracle.materials.ShearThinning`);
+* ``dilation_K``: cortical tension that rises with surface-area dilation,
+  γ = γ0 (1 + K (A/A0 − 1)) (:class:`oracle.materials.DilationTension`);
+* ``film`` (Pa·s/m): plasma shear in the gap as a lubrication film, traction
+  −(μ_plasma/δ) u on the wetted surface (:class:`oracle.solver.CellSolver` ``film``);
+  e.g. μ_plasma = 1.2 mPa·s in a δ = 10 nm film is 1.2e5 Pa·s/m.
+
+Not in the library yet (issue 7 lists them): a nucleus (compound cell) and an
+fMLP-dependent relaxation time.
+
+:func:`components` turns the dimensional cell and effects into the solver's scaled
+material, tension and film coefficient; it is the one place where they are converted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from .materials import ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning
+from .units import ParameterError
+
+
+@dataclass(frozen=True)
+class Effects:
+    shear_b: float = 0.0
+    shear_rate_ref: float = 1.0  # 1/s
+    dilation_K: float = 0.0
+    film: float = 0.0  # Pa·s/m (μ_plasma / δ)
+
+    def __post_init__(self):
+        checks = (("shear_b", self.shear_b, 0.0, 0.95), ("dilation_K", self.dilation_K, 0.0, 1e3),
+                  ("film", self.film, 0.0, 1e12))
+        for name, v, lo, hi in checks:
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ParameterError(f"effect {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+        if not (math.isfinite(self.shear_rate_ref) and self.shear_rate_ref > 0):
+            raise ParameterError(f"shear_rate_ref must be a positive rate in 1/s, got {self.shear_rate_ref!r}")
+
+    @property
+    def is_null(self) -> bool:
+        return self.shear_b == 0.0 and self.dilation_K == 0.0 and self.film == 0.0
+
+    def active(self) -> list[str]:
+        return [n for n in ("shear_b", "dilation_K", "film") if getattr(self, n) != 0.0]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "Effects":
+        if not d:
+            return cls()
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ParameterError(f"unknown effect(s) {sorted(unknown)}; known: {sorted(cls.__dataclass_fields__)}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+
+def components(mu: float, G: float, gamma: float, effects: Effects | None, stress_ref: float, length_ref: float,
+               area0: float):
+    """(material, tension, film) in the solver's scaled units: stresses / stress_ref,
+    lengths / length_ref, times / (mu / stress_ref). ``area0``: the resting surface area
+    in scaled units (4π for a sphere of radius length_ref)."""
+    e = effects or Effects()
+    time_ref = mu / stress_ref
+    G_s = G / stress_ref if math.isfinite(G) else math.inf
+    if e.shear_b > 0.0:
+        material = ShearThinning(1.0, G_s, e.shear_b, e.shear_rate_ref * time_ref)
+    else:
+        material = Newtonian(1.0) if math.isinf(G_s) else Maxwell(1.0, G_s)
+    g_s = gamma / (stress_ref * length_ref)
+    tension = DilationTension(g_s, e.dilation_K, area0) if e.dilation_K > 0.0 else ConstantTension(g_s)
+    film = e.film * length_ref / mu
+    return material, tension, film

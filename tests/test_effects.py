@@ -1,0 +1,130 @@
+"""Effects beyond the paper's model (issue 7): each against a closed form or a limit."""
+
+import math
+
+import numpy as np
+import pytest
+
+from oracle.effects import Effects, components
+from oracle.experiments.aspiration import aspirate, run_aspiration
+from oracle.materials import (ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning,
+                              integrate_homogeneous_rate_law, shear_rate, uniaxial_extension_closed_form)
+from oracle.units import ParameterError
+
+
+def test_shear_rate_of_simple_shear_and_extension():
+    g_shear = np.array([0.0, 2.0, 0.0, 0.0, 0.0])  # ∂z u_r = 2: simple shear at rate 2
+    assert shear_rate(g_shear) == pytest.approx(2.0)
+    e = 0.7
+    g_ext = np.array([-e / 2, 0.0, 0.0, e, -e / 2])
+    assert shear_rate(g_ext) == pytest.approx(math.sqrt(3) * e)
+
+
+@pytest.mark.parametrize("b", [0.0, 0.3, 0.6])
+def test_power_law_maxwell_under_constant_extension_matches_closed_form(b):
+    """At a constant rate the power-law viscosity is constant, so the stress is that of the
+    UCM body with μ(√3 ε̇): closed form within 1 %."""
+    law = ShearThinning(mu=2.0, G=5.0, b=b, rate_ref=1.0)
+    rate = 0.8
+    g = np.array([-rate / 2, 0.0, 0.0, rate, -rate / 2])
+    t, tau = integrate_homogeneous_rate_law(law, lambda t: g, t_end=1.0, dt=1e-4)
+    mu_eq = 2.0 * (math.sqrt(3) * rate) ** (-b)
+    exact = uniaxial_extension_closed_form(Maxwell(mu_eq, 5.0), rate, t)
+    assert np.max(np.abs(tau[-1] - exact[-1])) <= 0.01 * np.max(np.abs(exact[-1]))
+
+
+def test_power_law_limits():
+    law = ShearThinning(mu=3.0, G=math.inf, b=0.5, rate_ref=2.0)
+    g = np.array([0.0, 8.0, 0.0, 0.0, 0.0])
+    assert law.viscosity(g) == pytest.approx(3.0 * (8.0 / 2.0) ** -0.5, rel=1e-6)
+    assert law.coefficients(0.1, g)[1] == 0.0  # G = ∞: no memory, the power-law fluid
+    m0 = ShearThinning(mu=3.0, G=7.0, b=0.0, rate_ref=1.0)
+    mx = Maxwell(3.0, 7.0)
+    assert m0.coefficients(0.05, g) == pytest.approx((mx.effective_viscosity(0.05), mx.memory(0.05)))
+    with pytest.raises(ValueError, match="power-law index"):
+        ShearThinning(1.0, 1.0, b=1.2, rate_ref=1.0)
+
+
+def test_b_zero_in_the_solver_is_the_maxwell_cell():
+    """ShearThinning with b = 0 through the Picard path gives the Maxwell cell's run."""
+    a = run_aspiration(0.6, 0.25, 0.2, resolution="coarse", G_star=3.0)
+    b = run_aspiration(0.6, 0.25, 0.2, resolution="coarse", G_star=3.0,
+                       material=ShearThinning(1.0, 3.0, 0.0, 1.0))
+    assert a.status == b.status == "entered"
+    assert b.entry_time_star == pytest.approx(a.entry_time_star, rel=1e-9)
+
+
+@pytest.mark.parametrize("b", [0.3, 0.5])
+def test_power_law_fluid_obeys_its_exact_pressure_scaling(b):
+    """Without tension a power-law fluid has no pressure scale of its own: quadrupling ΔP
+    shortens the whole entry by 4^{1/(1−b)} exactly. The two runs are different scaled
+    problems for the solver (its time unit is μ/ΔP), so this is a check of the
+    discretised rate dependence, not of the scaling code."""
+    T = [aspirate(2e-6, 4.25e-6, dP, 100.0, 0.0, effects=Effects(shear_b=b), resolution="coarse").t[-1]
+         for dP in (200.0, 800.0)]
+    assert T[0] / T[1] == pytest.approx(4 ** (1 / (1 - b)), rel=0.03)
+
+
+def test_shear_thinning_apparent_viscosity_falls_with_pressure():
+    mus = [aspirate(2e-6, 4.25e-6, dP, 100.0, 27e-6, effects=Effects(shear_b=0.5), resolution="coarse").mu_app
+           for dP in (200.0, 800.0)]
+    base = [aspirate(2e-6, 4.25e-6, dP, 100.0, 27e-6, resolution="coarse").mu_app for dP in (200.0, 800.0)]
+    assert mus[1] < 0.4 * mus[0]
+    assert base[1] == pytest.approx(base[0], rel=0.03)  # the liquid drop: one viscosity
+
+
+def _cap_radius(X, front):
+    z, r = X[1], X[0]
+    pole = z.max() if front else z.min()
+    sel = np.abs(z - pole) < 0.3
+    A = np.stack([2 * z[sel], np.ones(sel.sum())], 1)
+    (zc, c), *_ = np.linalg.lstsq(A, r[sel] ** 2 + z[sel] ** 2, rcond=None)
+    return math.sqrt(c + zc**2)
+
+
+def test_dilation_tension_holds_the_cell_at_its_laplace_equilibrium():
+    """ΔP = 1.25 ΔP_crit of the resting tension: with constant tension the cell enters;
+    with γ = γ0 (1 + 5 (A/A0 − 1)) it stops inside the mouth where the Laplace law with the
+    dilated tension, ΔP = 2 γ(A) (1/R_front − 1/R_rear), holds (within 3 % at coarse)."""
+    free = run_aspiration(0.5, 0.25, 0.8, resolution="coarse")
+    held = run_aspiration(0.5, 0.25, 0.8, resolution="coarse", effects=Effects(dilation_K=5.0))
+    assert free.status == "entered"
+    assert held.status == "blocked"
+    gamma = DilationTension(0.4, 5.0, 4 * math.pi).tension(held.area_final)
+    dP = 2 * gamma * (1 / _cap_radius(held.curve_final, True) - 1 / _cap_radius(held.curve_final, False))
+    assert dP == pytest.approx(1.0, abs=0.03)
+    assert held.area_final / (4 * math.pi) > 1.02  # it is the dilation that held it
+
+
+def test_dilation_and_film_limits():
+    base = run_aspiration(0.5, 0.25, 0.1, resolution="coarse")
+    for eff in (Effects(dilation_K=0.0), Effects(film=0.0)):
+        r = run_aspiration(0.5, 0.25, 0.1, resolution="coarse", effects=eff)
+        assert r.entry_time_star == base.entry_time_star
+    t = [run_aspiration(0.5, 0.25, 0.1, resolution="coarse", effects=Effects(film=f)).entry_time_star
+         for f in (1e-3, 1.0, 10.0)]
+    assert t[0] == pytest.approx(base.entry_time_star, rel=2e-3)  # film → 0: frictionless
+    assert base.entry_time_star < t[1] < t[2]  # the film drags
+
+
+def test_components_are_the_papers_model_when_all_effects_are_off():
+    m, tn, f = components(30.8, 185.0, 31e-6, Effects(), stress_ref=185.0, length_ref=4e-6, area0=4 * math.pi)
+    assert isinstance(m, Maxwell) and isinstance(tn, ConstantTension) and f == 0.0
+    m, tn, f = components(30.8, math.inf, 31e-6, None, stress_ref=100.0, length_ref=4e-6, area0=4 * math.pi)
+    assert isinstance(m, Newtonian)
+    m, tn, f = components(30.8, 185.0, 31e-6, Effects(shear_b=0.5, dilation_K=2.0, film=1e5), stress_ref=185.0,
+                          length_ref=4e-6, area0=4 * math.pi)
+    assert isinstance(m, ShearThinning) and m.rate_ref == pytest.approx(30.8 / 185.0)
+    assert isinstance(tn, DilationTension) and f == pytest.approx(1e5 * 4e-6 / 30.8)
+
+
+@pytest.mark.parametrize("bad", [dict(shear_b=-0.1), dict(shear_b=1.0), dict(dilation_K=float("nan")),
+                                 dict(film=-1.0), dict(shear_rate_ref=0.0)])
+def test_bad_effect_parameters_are_refused(bad):
+    with pytest.raises(ParameterError):
+        Effects(**bad)
+
+
+def test_unknown_effect_name_is_refused():
+    with pytest.raises(ParameterError, match="unknown effect"):
+        Effects.from_dict({"nucleus_radius": 0.5})

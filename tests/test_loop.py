@@ -1,0 +1,81 @@
+"""The closed loop (issue 7) on data with an undeclared effect, on base-model data, and on
+data with an effect outside the library. Coarse and small: the data are made at the
+resolution the loop fits with (validation/loop_synthetic.py makes them finer and repeats
+every effect and the control many times)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from inference.data import DataError
+from inference.loop import LIBRARY, read_measurements, run_loop, synthetic_aspiration
+from oracle.effects import Effects
+from oracle.materials import ShearThinning
+
+# sizes that matter (base χ²/dof several times the noise's) for the synthetic design
+SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0}
+MU, R_CELL = 100.0, 4.25e-6
+
+
+def _effects(name, value):
+    if name == "film_rel":
+        return Effects(film=value * MU / R_CELL)
+    return Effects(**{name: value})
+
+
+def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
+    rng = np.random.default_rng()  # a different effect each run, as the issue asks
+    name = str(rng.choice([c.name for c in LIBRARY]))
+    truth = SIZES[name]
+    data = synthetic_aspiration(mu=MU, effects=_effects(name, truth), resolution="coarse", heldout=(240.0,),
+                                seed=int(rng.integers(1 << 30)))
+    rep = run_loop(data, resolution="coarse")
+    assert rep["misfit"]["flagged"], name
+    assert rep["candidates"][0]["effect"] == name
+    assert rep["chosen"] == name
+    after = rep["after"]
+    assert after["chi2_dof"] <= 1.5
+    p = after["params"][name]
+    assert p["lo95"] <= truth <= p["hi95"], (name, p)
+    assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"]
+
+
+def test_base_model_data_give_no_misfit_and_no_effect():
+    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), seed=11)
+    rep = run_loop(data, resolution="coarse")
+    assert not rep["misfit"]["flagged"]
+    assert rep["chosen"] is None and rep["refits"] == []
+    assert rep["base"]["params"]["mu"]["lo95"] <= MU <= rep["base"]["params"]["mu"]["hi95"]
+
+
+class _Thickening(ShearThinning):
+    """Shear-thickening cytoplasm (b < 0): not in the library, whose shear effect thins."""
+
+    def __post_init__(self):
+        pass
+
+
+def test_an_effect_outside_the_library_is_reported_as_unexplained():
+    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), seed=5, label="thickening",
+                                material=lambda mu, dP: _Thickening(1.0, math.inf, -0.3, mu / dP))
+    rep = run_loop(data, resolution="coarse")
+    assert rep["misfit"]["flagged"]
+    assert rep["chosen"] is None
+    assert "no candidate" in rep["verdict"]
+
+
+def test_loop_data_files_are_checked(tmp_path):
+    good = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(100.0,), n_times=3, seed=1)
+    p = tmp_path / "d.csv"
+    good.write(p)
+    back = read_measurements(p)
+    assert len(back) == 3 and np.allclose(back.value, good.value, rtol=1e-5)
+    assert back.notes and "SYNTHETIC" in back.notes[0]
+    text = p.read_text().replace(",fit,", ",train,", 1)
+    (tmp_path / "bad.csv").write_text(text)
+    with pytest.raises(DataError, match="role must be fit or heldout"):
+        read_measurements(tmp_path / "bad.csv")
+    (tmp_path / "kind.csv").write_text(p.read_text().replace("\nLp,", "\nLq,", 1))
+    with pytest.raises(DataError, match="kind must be one of"):
+        read_measurements(tmp_path / "kind.csv")

@@ -1,0 +1,127 @@
+"""The closed loop on synthetic data with an undeclared effect (issue 7 acceptance).
+
+    python validation/loop_synthetic.py [--data-resolution fine] [--fit-resolution default]
+                                        [--seeds 2] [--controls 20] [--workers 2]
+
+For every effect of the library, data are made by the oracle with that effect switched on
+(at a size that matters), L_p(t) at six times for each of 40, 80, 160, 320 Pa (fitted) and
+240 Pa (held out), noise 0.05 µm; the loop sees only the data. The control repeats the
+base model with new noise; the out-of-library case is a shear-thickening cytoplasm
+(b = −0.3), which no candidate of the library (whose shear effect thins) can produce.
+The data are made at a finer resolution than the loop fits with, so the discretisation
+error is part of what the loop must live with.
+
+Outputs: docs/validation/loop_synthetic.{md,json}
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from multiprocessing import get_context
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "validation"))
+
+from _report import write_outputs  # noqa: E402
+
+SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0}
+MU, R_CELL = 100.0, 4.25e-6
+
+
+def _thickening(mu, dP):
+    from oracle.materials import ShearThinning
+
+    class Thickening(ShearThinning):
+        def __post_init__(self):
+            pass
+
+    return Thickening(1.0, math.inf, -0.3, mu / dP)
+
+
+def one(task):
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from inference.loop import run_loop, synthetic_aspiration
+    from oracle.effects import Effects
+
+    kind, effect, seed, data_res, fit_res = task
+    t0 = time.perf_counter()
+    kw = dict(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed)
+    if kind == "effect":
+        truth = SIZES[effect]
+        eff = Effects(film=truth * MU / R_CELL) if effect == "film_rel" else Effects(**{effect: truth})
+        data = synthetic_aspiration(effects=eff, **kw)
+    elif kind == "control":
+        truth, data = None, synthetic_aspiration(**kw)
+    else:
+        truth, data = None, synthetic_aspiration(material=_thickening, label="thickening", **kw)
+    rep = run_loop(data, resolution=fit_res)
+    out = dict(kind=kind, effect=effect, truth=truth, seed=seed, flagged=rep["misfit"]["flagged"],
+               first=rep["candidates"][0]["effect"] if rep["candidates"][0]["score"] > 0 else None,
+               chosen=rep["chosen"], verdict=rep["verdict"], chi2_dof_before=rep["base"]["chi2_dof"],
+               chi2_dof_after=rep["after"]["chi2_dof"], heldout_rms_before=rep["base"]["errors_heldout"]["rms_std"],
+               heldout_rms_after=rep["after"]["errors_heldout"]["rms_std"], n_fe=rep["n_fe"],
+               wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]})
+    if kind == "effect" and rep["chosen"] == effect:
+        p = rep["after"]["params"][effect]
+        out.update(estimate=p["median"], lo95=p["lo95"], hi95=p["hi95"], covered=bool(p["lo95"] <= truth <= p["hi95"]))
+    print(f"{kind} {effect} seed {seed}: {rep['verdict'][:70]} ({out['wall_s']:.0f} s)", flush=True)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data-resolution", default="fine")
+    ap.add_argument("--fit-resolution", default="default")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--controls", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    dr, fr = args.data_resolution, args.fit_resolution
+    tasks = [("effect", e, 100 + s, dr, fr) for e in SIZES for s in range(args.seeds)]
+    tasks += [("outside", "shear_thickening", 300 + s, dr, fr) for s in range(args.seeds)]
+    tasks += [("control", None, 200 + s, dr, fr) for s in range(args.controls)]
+    with get_context("spawn").Pool(args.workers) as pool:
+        rows = pool.map(one, tasks, chunksize=1)
+    eff = [r for r in rows if r["kind"] == "effect"]
+    ctl = [r for r in rows if r["kind"] == "control"]
+    out = [r for r in rows if r["kind"] == "outside"]
+    ok_eff = [r for r in eff if r["flagged"] and r["first"] == r["effect"] and r["chosen"] == r["effect"]
+              and r["chi2_dof_after"] <= 1.5 and r.get("covered")]
+    ok_ctl = [r for r in ctl if not r["flagged"] and r["chosen"] is None]
+    ok_out = [r for r in out if r["flagged"] and r["chosen"] is None]
+    summary = dict(effects_passed=len(ok_eff), effects_total=len(eff), controls_clean=len(ok_ctl),
+                   controls_total=len(ctl), outside_passed=len(ok_out), outside_total=len(out),
+                   data_resolution=dr, fit_resolution=fr, wall_s=time.perf_counter() - t0, workers=args.workers)
+    lines = ["# Closed loop on synthetic data with an undeclared effect (generated by validation/loop_synthetic.py)", "",
+             f"Data made at resolution `{dr}`, fitted at `{fr}`; L_p(t) at 6 times for 40, 80, 160, 320 Pa (fitted) and "
+             f"240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, R_cell = 4.25 µm. "
+             f"{summary['wall_s']:.0f} s on {args.workers} workers.", "",
+             "## Acceptance", "",
+             f"- Undeclared effect flagged, named first, chosen, χ²/dof after ≤ 1.5 and its parameter inside the 95 % "
+             f"interval: **{len(ok_eff)} / {len(eff)}**.",
+             f"- Control (base-model data): no misfit and no effect in **{len(ok_ctl)} / {len(ctl)}** "
+             f"({100 * len(ok_ctl) / max(len(ctl), 1):.0f} %; acceptance ≥ 95 %).",
+             f"- Effect outside the library (shear-thickening): misfit reported and no candidate blamed in "
+             f"**{len(ok_out)} / {len(out)}**.", "",
+             "## Runs", "",
+             "| case | truth | seed | flagged | named first | chosen | χ²/dof before → after | held-out RMS σ before → after | "
+             "estimate [95 %] | covered | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        est = f"{r['estimate']:.3g} [{r['lo95']:.3g}, {r['hi95']:.3g}]" if "estimate" in r else ""
+        lines.append(f"| {r['kind']} {r['effect'] or ''} | {r['truth'] if r['truth'] is not None else ''} | {r['seed']} | "
+                     f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
+                     f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "
+                     f"{r['wall_s']:.0f} |")
+    write_outputs("loop_synthetic", dict(summary=summary, runs=rows), lines)
+
+
+if __name__ == "__main__":
+    main()
