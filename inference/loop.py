@@ -281,6 +281,8 @@ class Fit:
     pred: np.ndarray
     success: bool
     message: str
+    jac_all: np.ndarray | None = None  # with the prior rows
+    resid_all: np.ndarray | None = None
 
     @property
     def dof(self) -> int:
@@ -358,7 +360,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
                    + 0.5 * (logdet if sign > 0 else -np.inf))
     pred = fwd.predict(x, d)
     return Fit(names, x, cov, chi2, n, len(x), r_all[:n], J_all[:n], prior_chi2, log_ev, pred, bool(sol.success),
-               str(sol.message))
+               str(sol.message), J_all, r_all)
 
 
 # --------------------------------------------------------------------------- trace
@@ -372,11 +374,15 @@ def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
     s = (probe.predict(x1, data) - base.pred[fwd.data.role == "fit"]) / cand.step / data.sigma
     fwd.n_fe += probe.n_fe
     s = np.where(np.isfinite(s), s, 0.0)
-    J = base.jac
-    coef, *_ = np.linalg.lstsq(J, s, rcond=None)
-    s_perp = s - J @ coef
+    # efficient score with the priors as pseudo-observations: the base parameters can
+    # absorb a signature only as far as their priors let them
+    n = len(s)
+    J = base.jac_all
+    s_aug = np.concatenate([s, np.zeros(J.shape[0] - n)])
+    coef, *_ = np.linalg.lstsq(J, s_aug, rcond=None)
+    s_perp = s_aug - J @ coef
     ss = float(s_perp @ s_perp)
-    proj = float(s_perp @ base.resid) * -1.0  # residual = pred − data: the effect must move pred towards data
+    proj = float(s_perp @ base.resid_all) * -1.0  # residual = pred − data: the effect must move pred towards data
     S = proj**2 / ss if ss > 0 and proj > 0 else 0.0
     return dict(effect=cand.name, label=cand.label, score=S, p_value=float(stats.chi2.sf(S, 1)) if S > 0 else 1.0,
                 share=S / base.chi2 if base.chi2 > 0 else 0.0, direction=1 if proj > 0 else -1,
@@ -424,7 +430,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
                   shear_rate_ref=shear_rate_ref)
     say("fitting the base model")
     base = fit(fwd, prior, x0=x0)
-    report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None)
+    report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None, partial=None)
     say(f"base χ²/dof = {base.chi2 / base.dof:.3g} (p = {base.p_value:.3g}); tracing {len(library)} candidates")
     scores = sorted((score(fwd, base, c) for c in library), key=lambda s: -s["score"])
     report["candidates"] = scores
@@ -466,6 +472,15 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         report["verdict"] = ("misfit, and no candidate in the library explains it: " +
                              ("the best refit leaves χ²/dof = " + f"{min(r['chi2_dof'] for r in report['refits']):.3g}"
                               if report["refits"] else "no candidate's signature points towards the data"))
+        # a refit that improves clearly (ΔAIC beyond twice its se) without removing the
+        # misfit is reported as a partial explanation, never as the chosen effect
+        part = [r for r in report["refits"] if r["delta_aic"] > 2.0 * max(r["delta_aic_se"], 1.0)]
+        if part:
+            bp = max(part, key=lambda r: r["delta_aic"])
+            report["partial"] = bp["effect"]
+            report["partial_fit"] = bp
+            report["verdict"] += (f"; {bp['label']} explains part of it (ΔAIC {bp['delta_aic']:.1f} ± "
+                                  f"{bp['delta_aic_se']:.1f}) and leaves χ²/dof = {bp['chi2_dof']:.3g}")
         report["after"] = report["base"]
     else:
         report["chosen"] = best["effect"]

@@ -89,8 +89,15 @@ def cmd_transit(args) -> int:
     params = transit_to_si(groups, R_cap_ratio=args.R_capillary)
     if args.store:
         _check_store_writable(args.store)
-    res = run_transit(params, resolution=args.resolution)
+    if args.vtk:
+        from .viz import export, record_run
+
+        res, frames = record_run("transit", params=params, resolution=args.resolution, every=3)
+    else:
+        res = run_transit(params, resolution=args.resolution)
     s = res.summary()
+    if args.vtk:
+        s["vtk"] = export("transit", frames, args.vtk)
     if args.store:
         from .experiments.transit import transit_record
 
@@ -105,6 +112,14 @@ def cmd_transit(args) -> int:
     ]
     _emit(s, args.json, lines)
     return 0 if res.status != "failed" else 1
+
+
+def cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    r = run_demo(args.out, quick=args.quick)
+    print(f"transit demo: report written to {r['report']} ({r['wall_s']:.0f} s)")
+    return 0
 
 
 def cmd_relax(args) -> int:
@@ -142,8 +157,16 @@ def cmd_indent(args) -> int:
         fit_window=(args.fit_from * 1e-6, (args.fit_to if args.fit_to is not None else args.depth) * 1e-6),
     )
     proto.validate()
-    res = run_indent(proto, resolution=args.resolution)
+    if args.vtk:
+        from .viz import export, record_run
+
+        res, frames = record_run("indent", protocol=proto, resolution=args.resolution, every=4)
+    else:
+        res = run_indent(proto, resolution=args.resolution)
     s = res.summary()
+    if args.vtk:
+        # the paper's Fig. 5 instants: maximum indentation and return
+        s["vtk"] = export("indent", frames, args.vtk, t_marks=(proto.t_turn, 2 * proto.t_turn))
     _emit(s, args.json, [
         f"status      {res.status}" + (f" ({res.reason})" if res.reason else ""),
         f"stiffness   {s['stiffness_nN_per_um']:.4g} nN/um  (loading stroke, depth {s['fit_window_um'][0]:g}-{s['fit_window_um'][1]:g} um)",
@@ -272,7 +295,7 @@ def _check_store_writable(path: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="transit", description="Neutrophil transit toolkit (after Bathe et al. 2002).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="group", metavar="{oracle,sample,store,surrogate,learn,calibrate,loop}")
+    sub = p.add_subparsers(dest="group", metavar="{demo,oracle,sample,store,surrogate,learn,calibrate,loop}")
     sub.required = True
 
     po = sub.add_parser("oracle", help="run one finite-element experiment")
@@ -287,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--R-capillary", type=_float, default=1.25, help="straight-section radius / R_cell (>= 1)")
     pt.add_argument("--resolution", default="default", help="coarse | default | fine")
     pt.add_argument("--store", help="append the run to this HDF5 sample store")
+    pt.add_argument("--vtk", metavar="DIR", help="write the VTU/PVD time series and PNG renders (pyvista) to DIR")
     pt.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     pt.set_defaults(func=cmd_transit)
 
@@ -302,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--fit-from", type=_float, default=0.0, help="stiffness fit window start (um)")
     pn.add_argument("--fit-to", type=_float, default=None, help="stiffness fit window end (um; default: depth)")
     pn.add_argument("--resolution", default="default", help="coarse | default | fine")
+    pn.add_argument("--vtk", metavar="DIR", help="write the VTU/PVD time series and PNG renders (pyvista) to DIR")
     pn.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     pn.set_defaults(func=cmd_indent)
 
@@ -354,6 +379,11 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--csv", required=True, help="output CSV path ('-' for stdout)")
     pe.add_argument("--experiment", help="only this experiment")
     pe.set_defaults(func=cmd_store_export)
+
+    pd = sub.add_parser("demo", help="the main job: figures, calibration, FE renders and the closed loop on the shipped data")
+    pd.add_argument("--out", default="transit_demo", help="report directory (default ./transit_demo)")
+    pd.add_argument("--quick", action="store_true", help="reduced size (the CI's end-to-end run)")
+    pd.set_defaults(func=cmd_demo)
 
     from inference.cli import add_parsers as add_inference
     from surrogate.cli import add_parsers as add_surrogate

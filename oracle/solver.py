@@ -161,6 +161,7 @@ class StepResult:
     body_forces: np.ndarray | None = None  # (n_bodies, 2) force of each body on the cell (full turn)
     tau: np.ndarray | None = None  # new extra stress at the quadrature points (history laws)
     grad: np.ndarray | None = None  # velocity gradient at the quadrature points (history laws)
+    mesh: "CellMesh | None" = None  # the mesh this step was solved on (set by simulate, for recorders)
 
 
 def node_normals(curve: ChainCurve) -> np.ndarray:
@@ -994,6 +995,7 @@ def simulate(
         pts_old = _chain_node_points(old_state.mesh.curve)
         record(log, state, res, pts_old[1, res.contact_nodes])
         if on_step is not None:
+            res.mesh = old_state.mesh
             on_step(state, res, log)
         d = decide(state, res, log)
         if d.done:

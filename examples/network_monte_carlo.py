@@ -1,0 +1,185 @@
+"""Pulmonary capillary network Monte Carlo with the shipped transit surrogate.
+
+Copy this script and change the ASSUMPTIONS block. It passes neutrophils through 40–100
+capillary segments each. Each segment has its own geometry (R_min, a) and pressure drop.
+The cell's G and μ are drawn from the Table 1 calibration for the chosen fMLP level. The
+whole-pass transit times carry both the posterior of the cell and the surrogate's own
+uncertainty. They are set next to Hogg et al. 1994, who found neutrophils 60–100× slower
+than erythrocytes.
+
+    python examples/network_monte_carlo.py [--cells 20000] [--out DIR]
+
+What each segment does:
+- a segment wider than the surrogate's box (R* = R_min/R_cell > 0.8) hardly deforms the cell.
+  The cell crosses it with the blood, in an erythrocyte's segment time;
+- otherwise the static criterion ΔP ≤ ΔP_crit = 2γ(1/R_min − 1/R_cell) blocks the cell. The
+  segment pressure then rises, by a factor drawn from 2–4 (Huang 2001: +100–300 %). A cell
+  that is still blocked is retained: it counts as sequestered and gets no transit time;
+- a cell that passes takes the surrogate's T (log-normal around its median, with the
+  surrogate's σ). Any γ* above the trained 0.7 is clipped, and the share of such clipped
+  segments is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# ---------------------------------------------------------------- ASSUMPTIONS
+R_CELL = 4.0  # µm (Bathe 2002)
+GAMMA = 31.0  # pN/µm (paper)
+# capillary radius: human 1–7.5 µm, mean 3.7 µm (Doerschuk 1993, via Bathe 2002). ASSUMPTION: log-normal
+# with that mean and log-sd 0.35, truncated to [1, 7.5]
+R_MEAN, R_LOGSD, R_LO, R_HI = 3.7, 0.35, 1.0, 7.5
+# radius of curvature of the constriction. ASSUMPTION: log-uniform between 2 and 20 µm (the paper used 5 and 20)
+A_LO, A_HI = 2.0, 20.0
+# segment pressure drop ~10 Pa (Huang 2001). ASSUMPTION: log-normal, median 10 Pa, log-sd 0.3
+DP_MEDIAN, DP_LOGSD = 10.0, 0.3
+DP_RISE = (2.0, 4.0)  # pressure rises 100–300 % when a neutrophil blocks (Huang 2001)
+SEGMENTS = (40, 100)  # per pass (Huang 2001)
+# erythrocyte: 1.37 s over ~60 segments (Hogg 1988, dog). ASSUMPTION: the same per-segment time in humans
+RBC_SEGMENT_S = 1.37 / 60
+HOGG_RATIO = (60.0, 100.0)  # neutrophil / erythrocyte transit time (Hogg 1994)
+# ------------------------------------------------------------------------------
+
+
+def truncated_lognormal(rng, median, logsd, lo, hi, n):
+    out = np.empty(0)
+    while len(out) < n:
+        x = median * np.exp(logsd * rng.standard_normal(2 * n))
+        out = np.concatenate([out, x[(x >= lo) & (x <= hi)]])
+    return out[:n]
+
+
+def posterior_levels(summary_json):
+    """Medians and log-sds of G, μ per fMLP level from a calibration summary (log-normal approximation)."""
+    s = json.loads(Path(summary_json).read_text())
+    out = {}
+    for row in s["levels"]:
+        lv = {}
+        for k in ("G_Pa", "mu_Pa_s"):
+            m, lo, hi = row[k]["median"], row[k]["lo95"], row[k]["hi95"]
+            lv[k] = (m, (np.log(hi) - np.log(lo)) / 3.92)
+        out[row["fmlp_M"]] = lv
+    return out
+
+
+def simulate(sur, level, n_cells, rng):
+    """Whole-pass times (s) of ``n_cells`` cells for one fMLP level; NaN = retained."""
+    nseg = rng.integers(SEGMENTS[0], SEGMENTS[1] + 1, size=n_cells)
+    total = int(nseg.sum())
+    cell = np.repeat(np.arange(n_cells), nseg)
+    # the cell's properties: one posterior draw per cell (G and μ correlated through λ = μ/G fixed in the paper model)
+    zG = rng.standard_normal(n_cells)
+    G = level["G_Pa"][0] * np.exp(level["G_Pa"][1] * zG)
+    mu = level["mu_Pa_s"][0] * np.exp(level["mu_Pa_s"][1] * zG)
+    R = truncated_lognormal(rng, R_MEAN, R_LOGSD, R_LO, R_HI, total)
+    a = np.exp(rng.uniform(np.log(A_LO), np.log(A_HI), total))
+    dP = DP_MEDIAN * np.exp(DP_LOGSD * rng.standard_normal(total))
+    crit = 2.0 * GAMMA * 1e-6 * (1.0 / (R * 1e-6) - 1.0 / (R_CELL * 1e-6))  # Pa
+    blocked = (R / R_CELL <= 0.8) & (dP <= crit)
+    dP = np.where(blocked, dP * rng.uniform(*DP_RISE, total), dP)
+    retained = (R / R_CELL <= 0.8) & (dP <= crit)
+    wide = R / R_CELL > 0.8
+    T = np.full(total, RBC_SEGMENT_S)
+    deform = ~wide & ~retained
+    Gs, mus = G[cell[deform]], mu[cell[deform]]
+    Rs = np.clip(R[deform] / R_CELL, 0.5, 0.8)  # R* < 0.5 passing (pressure high enough) is clipped: stated
+    gstar = GAMMA * 1e-6 / (dP[deform] * R[deform] * 1e-6)
+    clipped = float(np.mean((gstar > 0.7) | (R[deform] / R_CELL < 0.5))) if deform.any() else 0.0
+    X = np.stack([Gs / dP[deform], Rs, np.clip(a[deform] / R_CELL, 1.0, 50.0), np.clip(gstar, 0.05, 0.7)], axis=-1)
+    X[:, 0] = np.maximum(X[:, 0], 2.0)  # 1/G* ≤ 0.5
+    Ts, sd = sur.table_.predict(X, return_std=True)
+    s_log = np.sqrt(np.log1p((sd / Ts) ** 2))
+    T[deform] = Ts * np.exp(s_log * rng.standard_normal(deform.sum())) * mus / dP[deform]
+    T[retained] = np.nan
+    per_cell = np.bincount(cell, weights=np.where(np.isnan(T), 0.0, T), minlength=n_cells)
+    lost = np.bincount(cell, weights=retained.astype(float), minlength=n_cells) > 0
+    rbc = nseg * RBC_SEGMENT_S
+    return dict(T=np.where(lost, np.nan, per_cell), rbc=rbc, segments=total, clipped_share=clipped,
+                retained_share=float(lost.mean()), blocked_share=float(blocked.mean()))
+
+
+def main():
+    from surrogate.transit import TransitEmulator
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", type=int, default=20000, help="cells per fMLP level (x 40-100 segments each)")
+    ap.add_argument("--surrogate", default=str(ROOT / "data" / "transit_surrogate.h5"))
+    ap.add_argument("--calibration", default=str(ROOT / "docs" / "validation" / "calibration_runs" / "real_paper"
+                                                 / "summary.json"), help="summary.json of transit calibrate")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "examples"))
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    sur = TransitEmulator.load(args.surrogate)
+    levels = posterior_levels(args.calibration)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results, lines = {}, []
+    t0 = time.perf_counter()
+    n_seg = 0
+    for lev, prm in levels.items():
+        r = simulate(sur, prm, args.cells, rng)
+        n_seg += r["segments"]
+        ok = np.isfinite(r["T"])
+        ratio = r["T"][ok] / r["rbc"][ok]
+        q = np.percentile(r["T"][ok], [5, 25, 50, 75, 95])
+        results[lev] = dict(quantiles_s=q.tolist(), ratio_median=float(np.median(ratio)),
+                            ratio_iqr=np.percentile(ratio, [25, 75]).tolist(), retained_share=r["retained_share"],
+                            blocked_segment_share=r["blocked_share"], clipped_share=r["clipped_share"],
+                            T=r["T"][ok], ratio=ratio)
+        lines.append(f"{lev:g} M fMLP: whole pass median {q[2]:.3g} s (5-95 %: {q[0]:.3g}-{q[4]:.3g} s); "
+                     f"neutrophil/erythrocyte median {np.median(ratio):.3g} (Hogg 1994: 60-100); retained "
+                     f"{100 * r['retained_share']:.1f} %; segments blocked at first {100 * r['blocked_share']:.1f} %; "
+                     f"clipped to the surrogate box {100 * r['clipped_share']:.1f} %")
+    wall = time.perf_counter() - t0
+    lines.append(f"{n_seg:,} segments in {wall:.2f} s ({n_seg / wall:,.0f} segments/s)")
+    print("\n".join(lines))
+    _figure(results, out / "network_monte_carlo.png")
+    md = ["# Capillary network Monte Carlo (generated by examples/network_monte_carlo.py)", "",
+          f"{args.cells} cells per fMLP level, seed {args.seed}; assumptions in the script's ASSUMPTIONS block.", ""]
+    md += [f"- {ln}" for ln in lines]
+    md += ["", "Read with care: at the physiological segment pressure (~10 Pa) most deforming segments have "
+           "γ* = γ/(ΔP R_min) above the surrogate's trained 0.7 (or R* below 0.5 after the pressure rise). "
+           "They are clipped to the box edge, which shortens their T, so the times and ratios are lower "
+           "bounds for those segments. Extending the training box to γ* ≈ 2 is the next FE campaign this "
+           "example needs.", "", "![network](network_monte_carlo.png)", ""]
+    (out / "network_monte_carlo.md").write_text("\n".join(md))
+    (out / "network_monte_carlo.json").write_text(json.dumps(
+        {str(k): {kk: vv for kk, vv in v.items() if kk not in ("T", "ratio")} for k, v in results.items()}
+        | dict(segments=n_seg, wall_s=wall, lines=lines), indent=1))
+
+
+def _figure(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for lev, r in results.items():
+        bins = np.geomspace(max(np.percentile(r["T"], 0.5), 1e-2), np.percentile(r["T"], 99.5), 60)
+        axes[0].hist(r["T"], bins=bins, histtype="step", density=True, label=f"{lev:g} M fMLP")
+        rb = np.geomspace(max(np.percentile(r["ratio"], 0.5), 0.1), np.percentile(r["ratio"], 99.5), 60)
+        axes[1].hist(r["ratio"], bins=rb, histtype="step", density=True, label=f"{lev:g} M fMLP")
+    axes[1].axvspan(*HOGG_RATIO, color="0.85", label="Hogg 1994: 60–100")
+    for ax, xl in zip(axes, ("whole-pass transit time (s)", "neutrophil / erythrocyte transit time")):
+        ax.set_xscale("log")
+        ax.set_xlabel(xl)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("density")
+    fig.suptitle("Capillary network Monte Carlo: 40–100 segments a pass, surrogate + calibration posterior", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

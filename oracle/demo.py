@@ -1,0 +1,185 @@
+"""``transit demo``: the toolkit's main job on the shipped data, in a few minutes.
+
+1. load the shipped stores and the two emulators;
+2. Figs. 8 and 9: FE points, Eq. 21/22 and the surrogate with its 95 % band;
+3. the Table 1 calibration (paper model, emcee, convergence gate) with its intervals;
+4. Fig. 12: transit times of the three fMLP levels, posterior × surrogate;
+5. an indentation and a transit by FE with pyvista renders (Figs. 5 and 11) and Fig. 6;
+6. the closed-loop case (indentation-calibrated cell against micropipette aspiration);
+7. a Markdown report with the figures and a JSON of every number; its path is printed.
+
+``quick`` (the CI's reduced size) shortens the chain, coarsens the figures and fits the
+loop on fewer rows; everything else is the same code path.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "data"
+
+
+class Progress:
+    """One line per stage with its index, the elapsed time and what it is doing."""
+
+    def __init__(self, n: int, stream=None):
+        self.n, self.k, self.t0 = n, 0, time.perf_counter()
+        self.stream = stream or sys.stdout
+
+    def stage(self, what: str):
+        self.k += 1
+        self.stream.write(f"[{self.k}/{self.n} {time.perf_counter() - self.t0:6.1f} s] {what}\n")
+        self.stream.flush()
+
+    def note(self, what: str):
+        self.stream.write(f"    {what}\n")
+        self.stream.flush()
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
+    from inference.calibrate import calibrate
+    from inference.data import tension_prior
+    from inference.loop import default_prior, read_measurements, run_loop, write_report
+    from oracle.store import SampleStore
+    from surrogate.indent import IndentEmulator
+    from surrogate.transit import TransitEmulator
+
+    from . import __version__
+    from .experiments.indent import IndentProtocol
+    from .figures import fig6, fig8, fig9, fig12
+    from .units import TransitGroups, transit_to_si
+    from .viz import nearest_frame, record_run, render, write_series
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    pr = Progress(7, stream)
+    numbers: dict = dict(oracle_version=__version__, quick=quick)
+    figs: dict = {}
+
+    pr.stage("loading the shipped stores and emulators")
+    stores = {}
+    for name in ("transit_train", "transit_test", "transit_learned", "indent_train", "indent_test"):
+        with SampleStore(DATA / f"{name}.h5", mode="r") as st:
+            stores[name] = len(st)
+    em = TransitEmulator.load(DATA / "transit_surrogate.h5")
+    IndentEmulator.load(DATA / "indent_emulator.h5")
+    numbers["stores"] = stores
+    pr.note(", ".join(f"{k}: {v} runs" for k, v in stores.items()))
+
+    pr.stage("Figs. 8 and 9: FE points, Eq. 21/22 and the surrogate with its 95 % band")
+    n = 25 if quick else 60
+    numbers["fig8"] = fig8(em, out / "fig8.png", n=n)
+    numbers["fig9"] = fig9(em, out / "fig9.png", n=n)
+    figs["fig8"], figs["fig9"] = "fig8.png", "fig9.png"
+
+    pr.stage("Table 1 calibration (paper model: λ = 1/6 s, γ = 31 pN/µm; emcee)")
+    cal_dir = out / "calibration"
+    s = calibrate([str(DATA / "measured" / "worthen1989_stiffness.csv")], "paper", cal_dir,
+                  max_steps=3000 if quick else 20000, check_every=500 if quick else 1000, figures=True)
+    numbers["calibration"] = dict(converged=s["converged"], gate=s["mcmc"]["gate"], levels=s["levels"])
+    for row in s["levels"]:
+        g, m = row["G_Pa"], row["mu_Pa_s"]
+        fold = f", fold change of G {row['fold_G']['median']:.3g} [{row['fold_G']['lo95']:.3g}, " \
+               f"{row['fold_G']['hi95']:.3g}]" if "fold_G" in row else ""
+        pr.note(f"{row['fmlp_M']:g} M: G {g['median']:.4g} [{g['lo95']:.4g}, {g['hi95']:.4g}] Pa, μ {m['median']:.4g} "
+                f"[{m['lo95']:.4g}, {m['hi95']:.4g}] Pa·s{fold}")
+    if not s["converged"]:
+        pr.note("WARNING: the chain did not pass the convergence gate (" + s["mcmc"]["gate"] + "); "
+                "the intervals above are not reliable")
+    figs["corner"] = "calibration/corner.png"
+    figs["predictive"] = "calibration/predictive.png"
+
+    pr.stage("Fig. 12: transit times of the three fMLP levels (posterior × surrogate)")
+    numbers["fig12"] = fig12(em, cal_dir / "posterior.h5", out / "fig12.png", n_R=20 if quick else 40,
+                             n_draws=60 if quick else 200)
+    figs["fig12"] = "fig12.png"
+
+    pr.stage("FE runs with renders: indentation (Figs. 5, 6) and transit (Fig. 11)")
+    lev0 = s["levels"][0]
+    prot = IndentProtocol(G=lev0["G_Pa"]["median"], mu=lev0["mu_Pa_s"]["median"], gamma=31e-6)
+    ind, frames = record_run("indent", protocol=prot, resolution="coarse", every=4)
+    numbers["fig6"] = fig6(ind, 0.540, out / "fig6.png")
+    figs["fig6"] = "fig6.png"
+    for t, name in ((0.294, "fig5_max"), (0.588, "fig5_return")):
+        render(nearest_frame(frames, t), out / f"{name}.png", title=f"indentation, t = {t} s ({name[5:]})")
+        figs[name] = f"{name}.png"
+    write_series(frames, out / "vtk_indent", "indent")
+    prm = transit_to_si(TransitGroups(R_star=0.625, a_star=1.25, gamma_star=31e-6 / (40.0 * 2.5e-6),
+                                      G_star=lev0["G_Pa"]["median"] / 40.0),
+                        R_cell=4e-6, mu=lev0["mu_Pa_s"]["median"], delta_P=40.0)
+    tr, tframes = record_run("transit", params=prm, resolution="coarse", every=3)
+    numbers["transit_fe"] = dict(status=tr.status, T_s=tr.T, T_star=tr.T_star, R_min_um=2.5, a_um=5.0, delta_P=40.0)
+    mid = tframes[int(0.6 * len(tframes))] if tframes else None
+    if mid is not None:
+        render(mid, out / "fig11.png", title=f"transit, R_min 2.5 µm, a 5 µm, ΔP 40 Pa, t = {mid.t:.3g} s")
+        figs["fig11"] = "fig11.png"
+        write_series(tframes, out / "vtk_transit", "transit")
+    pr.note(f"indentation stiffness {ind.stiffness * 1e3:.3g} nN/µm (measured 0.540); transit {tr.status}, "
+            f"T = {tr.T:.3g} s")
+
+    pr.stage("closed loop: the calibrated cell against micropipette aspiration")
+    data = read_measurements(DATA / "measured" / "aspiration_viscosity.csv")
+    if quick:
+        data = data.subset(np.isin(data.dP, (98.0, 882.0, 2000.0, 1000.0)))
+    tp = tension_prior(DATA / "measured" / "cortical_tension.csv")
+    mu0 = lev0["mu_Pa_s"]
+    prior = default_prior(log_gamma=(math.log(tp["median"]), tp["log_sd"]),
+                          log_mu=(math.log(mu0["median"]), (math.log(mu0["hi95"]) - math.log(mu0["lo95"])) / 3.92))
+    rep = run_loop(data, G=math.inf, prior=prior, resolution="coarse", shear_rate_ref=5.0,
+                   max_refits=1 if quick else 2, progress=pr.note)
+    write_report(rep, data, out / "loop")
+    numbers["loop"] = rep
+    figs["loop_residuals"] = "loop/residuals.png"
+    pr.note(rep["verdict"])
+
+    pr.stage("writing the report")
+    numbers["wall_s"] = pr.elapsed
+    tmp = out / ".report.json.tmp"
+    tmp.write_text(json.dumps(numbers, indent=1, default=float))
+    os.replace(tmp, out / "report.json")
+    md = _markdown(numbers, figs)
+    (out / "report.md").write_text(md)
+    pr.note(f"report: {(out / 'report.md').resolve()}")
+    return dict(report=str((out / "report.md").resolve()), json=str((out / "report.json").resolve()),
+                wall_s=pr.elapsed, figures=figs, numbers=numbers)
+
+
+def _markdown(nb: dict, figs: dict) -> str:
+    L = [f"# transit demo (oracle {nb['oracle_version']}{', quick' if nb['quick'] else ''})", "",
+         f"Made by `transit demo` in {nb['wall_s']:.0f} s. Every number is in `report.json`.", "",
+         "## Shipped data", "", ", ".join(f"`{k}.h5`: {v} runs" for k, v in nb["stores"].items()), "",
+         "## Figs. 8 and 9", "", "![Fig. 8](fig8.png)", "", "![Fig. 9](fig9.png)", "",
+         "## Table 1 calibration (paper model)", "", f"Convergence: {nb['calibration']['gate']}.", "",
+         "| fMLP (M) | G (Pa) [95 %] | μ (Pa·s) [95 %] | fold change of G [95 %] |", "|---|---|---|---|"]
+    for row in nb["calibration"]["levels"]:
+        g, m = row["G_Pa"], row["mu_Pa_s"]
+        f = row.get("fold_G")
+        fs = f"{f['median']:.3g} [{f['lo95']:.3g}, {f['hi95']:.3g}]" if f else "—"
+        L.append(f"| {row['fmlp_M']:g} | {g['median']:.4g} [{g['lo95']:.4g}, {g['hi95']:.4g}] | {m['median']:.4g} "
+                 f"[{m['lo95']:.4g}, {m['hi95']:.4g}] | {fs} |")
+    L += ["", "![corner](calibration/corner.png)", "", "![posterior predictive](calibration/predictive.png)", "",
+          "## Fig. 12", "", "![Fig. 12](fig12.png)", "",
+          "## FE runs", "", f"Indentation at the 0 M posterior median: stiffness {nb['fig6']['stiffness_fe']:.3g} nN/µm "
+          f"(measured {nb['fig6']['stiffness_measured']:g}).", "", "![Fig. 6](fig6.png)", "",
+          "![Fig. 5, maximum indentation](fig5_max.png)", "", "![Fig. 5, return](fig5_return.png)", ""]
+    if "fig11" in figs:
+        t = nb["transit_fe"]
+        L += [f"Transit (R_min 2.5 µm, a 5 µm, ΔP 40 Pa, 0 M cell): {t['status']}, T = {t['T_s']:.3g} s.", "",
+              "![Fig. 11](fig11.png)", ""]
+    lp = nb["loop"]
+    L += ["## Closed loop", "", f"**{lp['verdict']}**", "",
+          f"χ²/dof of the fitted rows: base {lp['base']['chi2_dof']:.3g}, after {lp['after']['chi2_dof']:.3g}. "
+          "Details: `loop/report.md`.", "", "![loop residuals](loop/residuals.png)", ""]
+    return "\n".join(L)
