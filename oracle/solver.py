@@ -386,7 +386,7 @@ class CellSolver:
         g = state.grad
         for it in range(1, self.picard_max + 1):
             coef = self.material.coefficients(dt, g)
-            res = self._step(state, dt, coef, rate_grad=g)
+            res = self._step(state, dt, coef)
             mu_used = np.broadcast_to(self.material.viscosity(g), res.grad.shape[:-1])
             change = float(np.max(np.abs(np.log(self.material.viscosity(res.grad) / mu_used))))
             if change < self.picard_tol:
@@ -395,7 +395,7 @@ class CellSolver:
         self.picard_iterations.append(it)
         return res
 
-    def _step(self, state: CellState, dt: float, coef, rate_grad=None) -> StepResult:
+    def _step(self, state: CellState, dt: float, coef) -> StepResult:
         history = getattr(self.material, "has_history", False)
         tau_hat = None
         if history and state.tau is not None:

@@ -128,3 +128,15 @@ def test_bad_effect_parameters_are_refused(bad):
 def test_unknown_effect_name_is_refused():
     with pytest.raises(ParameterError, match="unknown effect"):
         Effects.from_dict({"nucleus_radius": 0.5})
+
+
+def test_maxwell_cell_well_above_its_modulus_snaps_into_the_pipette():
+    """ΔP ≈ 4.7 G: no elastic equilibrium in the mouth; the run is an entry by elastic
+    snap-through (as in transit), not a failure, and its apparent viscosity is ~0."""
+    r = aspirate(2e-6, 4e-6, 882.0, 31.6, 31e-6, G=189.0, resolution="coarse")
+    assert r.status == "entered"
+    assert r.scaled.reason.startswith("elastic snap-through")
+    assert r.mu_app < 1e-2 * 31.6
+    slow = aspirate(2e-6, 4e-6, 98.0, 31.6, 31e-6, G=189.0, resolution="coarse")
+    assert slow.status == "entered" and not slow.scaled.reason.startswith("elastic")
+    assert 0.5 * 31.6 < slow.mu_app < 2 * 31.6  # flows in as a viscous drop: μ_app ≈ μ

@@ -79,3 +79,15 @@ def test_loop_data_files_are_checked(tmp_path):
     (tmp_path / "kind.csv").write_text(p.read_text().replace("\nLp,", "\nLq,", 1))
     with pytest.raises(DataError, match="kind must be one of"):
         read_measurements(tmp_path / "kind.csv")
+
+
+def test_transit_loop_refuses_bad_input_cleanly(tmp_path, capsys):
+    from oracle.cli import main
+
+    assert main(["loop", "--data", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    good = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(100.0,), n_times=3, seed=1)
+    good.write(tmp_path / "d.csv")
+    assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--G", "soft"]) == 2
+    assert "--G must be" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing written
