@@ -50,7 +50,8 @@ KINDS = {"Lp": "aspirated length L_p (µm) at time t_s", "mu_app": "apparent vis
 class Measurements:
     """Rows of a loop data file (CSV, ``#`` comment lines are notes). Columns: ``kind``
     (Lp | mu_app | stiffness), ``dP_Pa``, ``R_p_um``, ``R_cell_um``, ``t_s`` (Lp only),
-    ``value``, ``sigma`` (standard error, same unit as value), ``role`` (fit | heldout),
+    ``value``, ``sigma`` (standard error, same unit as value; for mu_app and stiffness rows
+    it is read as a relative error σ/value on log value), ``role`` (fit | heldout),
     ``source``. Indentation rows use R_cell_um and ignore dP_Pa, R_p_um, t_s."""
 
     kind: np.ndarray
@@ -67,6 +68,22 @@ class Measurements:
 
     def __len__(self):
         return len(self.value)
+
+    @property
+    def log_scale(self) -> np.ndarray:
+        """Rows whose error is relative (viscosities, stiffnesses: positive and spread over
+        decades): their residual is taken in log, with σ/value as its standard error."""
+        return self.kind != "Lp"
+
+    def standardise(self, pred) -> np.ndarray:
+        """(prediction − measurement)/σ per row; in log for the relative-error rows. A
+        non-positive or missing prediction of a log row gives NaN."""
+        pred = np.asarray(pred, dtype=float)
+        lg = self.log_scale
+        out = (pred - self.value) / self.sigma
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.where(lg, np.log(np.where(pred > 0, pred, np.nan) / self.value) / (self.sigma / self.value), out)
+        return out
 
     def subset(self, mask) -> "Measurements":
         m = np.asarray(mask, dtype=bool)
@@ -325,7 +342,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
 
     def resid(x):
         pred = fwd.predict(x, data)
-        r = (pred - data.value) / data.sigma
+        r = data.standardise(pred)
         r = np.where(np.isfinite(r), r, 1e3)  # a blocked run where the cell entered
         return np.concatenate([r, prior.residuals(names, x)])
 
@@ -344,7 +361,8 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
     prior_chi2 = float(np.sum(r_all[n:] ** 2))
     # Laplace evidence: Gaussian likelihood and priors, flat priors over the bounds of
     # the parameters without a Gaussian one
-    log_norm = -np.sum(np.log(data.sigma * math.sqrt(2 * math.pi)))
+    sig = np.where(data.log_scale, data.sigma / data.value, data.sigma)  # log rows: density of log value
+    log_norm = -np.sum(np.log(sig * math.sqrt(2 * math.pi)))
     log_prior_norm = 0.0
     if "log_lambda" in prior.gaussian and "log_G" in names:
         log_prior_norm -= math.log(prior.gaussian["log_lambda"][1] * math.sqrt(2 * math.pi))
@@ -371,7 +389,7 @@ def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
                     resolution=fwd.resolution, mu_ref=fwd.mu_ref, indent_resolution=fwd.indent_resolution,
                     shear_rate_ref=fwd.shear_rate_ref, _cache=fwd._cache)
     x1 = np.concatenate([base.x, [cand.step]])
-    s = (probe.predict(x1, data) - base.pred[fwd.data.role == "fit"]) / cand.step / data.sigma
+    s = (data.standardise(probe.predict(x1, data)) - data.standardise(base.pred[fwd.data.role == "fit"])) / cand.step
     fwd.n_fe += probe.n_fe
     s = np.where(np.isfinite(s), s, 0.0)
     # efficient score with the priors as pseudo-observations: the base parameters can
@@ -392,7 +410,7 @@ def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
 # --------------------------------------------------------------------------- the loop
 def _errors(fwd, x, d, pred=None) -> dict:
     pred = fwd.predict(x, d) if pred is None else pred
-    r = (pred - d.value) / d.sigma
+    r = d.standardise(pred)
     ok = np.isfinite(r)
     r = np.where(ok, r, 1e3)
     rel = (pred - d.value) / d.value
@@ -526,28 +544,38 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
 
 # --------------------------------------------------------------------------- report
 def plot_residuals(report: dict, data: Measurements, path) -> None:
-    """Standardised residuals (prediction − measurement)/σ of every row, before and after."""
+    """Standardised residuals (prediction − measurement)/σ of every row, before and after
+    (after: the chosen effect's refit, else a partial one's, else none)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    before = (np.array(report["base"]["pred"]) - data.value) / data.sigma
-    after = (np.array(report["after"]["pred"]) - data.value) / data.sigma
+    before = data.standardise(report["base"]["pred"])
+    after_fit = report["after"] if report["chosen"] else report.get("partial_fit")
+    after = data.standardise(after_fit["pred"]) if after_fit else None
     x = np.arange(len(data))
     held = data.role == "heldout"
-    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
     ax.axhspan(-2, 2, color="0.9", label="±2σ")
-    ax.plot(x[~held], before[~held], "o", color="tab:red", label="base, fitted rows")
-    ax.plot(x[held], before[held], "o", mfc="none", color="tab:red", label="base, held out")
-    lab = report["chosen"] or "no effect added"
-    ax.plot(x[~held], after[~held], "s", color="tab:blue", label=f"after ({lab}), fitted")
-    ax.plot(x[held], after[held], "s", mfc="none", color="tab:blue", label="after, held out")
+    ax.plot(x[~held], before[~held], "o", color="tab:red", label="base model, fitted rows")
+    ax.plot(x[held], before[held], "o", mfc="none", color="tab:red", label="base model, held out")
+    if after is not None:
+        lab = report["chosen"] or f"{report['partial']} (partial)"
+        ax.plot(x[~held], after[~held], "s", color="tab:blue", label=f"+ {lab}, fitted")
+        ax.plot(x[held], after[held], "s", mfc="none", color="tab:blue", label=f"+ {lab}, held out")
     ax.axhline(0, color="k", lw=0.7)
+    vals = np.concatenate([before, after if after is not None else []])
+    top = float(np.nanmax(np.abs(vals[np.isfinite(vals)]))) if np.isfinite(vals).any() else 3.0
+    if top > 10:
+        ax.set_yscale("symlog", linthresh=2)
+    ax.set_ylim(-1.3 * max(top, 3), 1.3 * max(top, 3))
+    if len(data) <= 12:
+        ax.set_xticks(x, [f"{k} {p:g} Pa" if k != "stiffness" else k for k, p in zip(data.kind, data.dP)],
+                      rotation=30, fontsize=7)
     ax.set_xlabel("measurement (row of the data file)")
-    ax.set_ylabel("(prediction − data) / σ")
-    ax.set_yscale("symlog", linthresh=3)
-    ax.set_title(report["verdict"][:90], fontsize=9)
+    ax.set_ylabel("(prediction − data)/σ\n(μ_app, stiffness: log ratio / rel. σ)", fontsize=8)
+    ax.set_title(report["verdict"][:100], fontsize=8)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
