@@ -521,8 +521,9 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
     rows = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source")}
     for dP in list(pressures) + list(heldout):
         r = aspirate(R_p, R_cell, dP, mu, gamma, edge=edge, effects=effects, resolution=resolution, material=material)
-        if r.status != "entered":
-            raise ValueError(f"synthetic aspiration at {dP:g} Pa did not enter ({r.scaled.reason})")
+        if r.status == "failed" or len(r.t) < 2:
+            raise ValueError(f"synthetic aspiration at {dP:g} Pa failed ({r.scaled.reason})")
+        # an entered or a held (blocked) cell: samples over its run
         ts = np.linspace(0.10, 0.85, n_times) * r.t[-1]
         Lp = np.interp(ts, r.t, r.Lp) * 1e6 + sigma_um * rng.standard_normal(n_times)
         for t, v in zip(ts, Lp):

@@ -48,52 +48,69 @@ def indentation_posterior():
                 source="docs/validation/calibration_real.json (paper model, 0 M fMLP)")
 
 
+def best_refit(rep):
+    """The chosen effect's refit, else the refit with the lowest χ² (shown, not chosen)."""
+    if rep["chosen"]:
+        return rep["after"], "chosen"
+    if rep["refits"]:
+        return min(rep["refits"], key=lambda r: r["chi2"]), "best refit, misfit remains"
+    return None, ""
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--resolution", default="default")
+    ap.add_argument("--from-json", action="store_true",
+                    help="rebuild the page and the figure from docs/validation/loop_real.json (FE only for the curves)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     data = read_measurements(DATA)
-    ind = indentation_posterior()
-    tp = tension_prior(ROOT / "data" / "measured" / "cortical_tension.csv")
-    # 1. the paper's Maxwell cell
-    paper_rows = []
-    for i in range(len(data)):
-        r = aspirate(data.R_p[i], data.R_cell[i], data.dP[i], ind["mu"], ind["gamma"], G=ind["G"],
-                     resolution=args.resolution)
-        paper_rows.append(dict(dP=float(data.dP[i]), measured=float(data.value[i]), sigma=float(data.sigma[i]),
-                               role=str(data.role[i]), source=data.source[i], mu_app=float(r.mu_app),
-                               status=r.status, reason=r.scaled.reason))
-        print(f"paper cell at {data.dP[i]:g} Pa: mu_app {r.mu_app:.3g} ({r.scaled.reason[:60]})", flush=True)
-    cases = {}
-    for case, mu_prior in (("indentation_prior", (math.log(ind["mu"]), ind["mu_log_sd"])), ("aspiration_only", None)):
-        prior = default_prior(log_gamma=(math.log(tp["median"]), tp["log_sd"]), log_mu=mu_prior)
-        rep = run_loop(data, G=math.inf, prior=prior, resolution=args.resolution, shear_rate_ref=RATE_INDENT,
-                       progress=lambda m: print(f"[{case}] {m} ({time.perf_counter() - t0:.0f} s)", flush=True))
-        write_report(rep, data, OUT / "loop_real" / case)
-        cases[case] = rep
+    if args.from_json:
+        old = json.loads((OUT / "loop_real.json").read_text())
+        args.resolution, ind, paper_rows, cases = old["resolution"], old["indentation"], old["paper_cell"], old["loop"]
+        wall = old.get("wall_s", float("nan"))
+    else:
+        ind = indentation_posterior()
+        tp = tension_prior(ROOT / "data" / "measured" / "cortical_tension.csv")
+        # 1. the paper's Maxwell cell
+        paper_rows = []
+        for i in range(len(data)):
+            r = aspirate(data.R_p[i], data.R_cell[i], data.dP[i], ind["mu"], ind["gamma"], G=ind["G"],
+                         resolution=args.resolution)
+            paper_rows.append(dict(dP=float(data.dP[i]), measured=float(data.value[i]), sigma=float(data.sigma[i]),
+                                   role=str(data.role[i]), source=data.source[i], mu_app=float(r.mu_app),
+                                   status=r.status, reason=r.scaled.reason))
+            print(f"paper cell at {data.dP[i]:g} Pa: mu_app {r.mu_app:.3g} ({r.scaled.reason[:60]})", flush=True)
+        cases = {}
+        for case, mu_prior in (("indentation_prior", (math.log(ind["mu"]), ind["mu_log_sd"])), ("aspiration_only", None)):
+            prior = default_prior(log_gamma=(math.log(tp["median"]), tp["log_sd"]), log_mu=mu_prior)
+            rep = run_loop(data, G=math.inf, prior=prior, resolution=args.resolution, shear_rate_ref=RATE_INDENT,
+                           progress=lambda m: print(f"[{case}] {m} ({time.perf_counter() - t0:.0f} s)", flush=True))
+            write_report(rep, data, OUT / "loop_real" / case)
+            cases[case] = rep
+        wall = time.perf_counter() - t0
     # predictions over a pressure grid for the figure (the fitted models, FE)
     grid = np.geomspace(60.0, 2500.0, 9)
     curves = {}
     for case, rep in cases.items():
-        for which in ("base", "after"):
-            added = rep["chosen"] or rep.get("partial")
-            r = rep["base"] if which == "base" else (rep["after"] if rep["chosen"] else rep.get("partial_fit") or rep["base"])
-            eff = (added,) if which == "after" and added else ()
+        best, _ = best_refit(rep)
+        for which, r in (("base", rep["base"]), ("best", best)):
+            if r is None:
+                continue
+            eff = (r["effect"],) if which == "best" else ()
             fwd = Forward(data, eff, G=math.inf, resolution=args.resolution, shear_rate_ref=RATE_INDENT)
             p = r["params"]
             x = [math.log(p["mu"]["median"]), math.log(p["gamma"]["median"])] + [p[e]["median"] for e in eff]
             n = len(grid)
             g = Measurements(np.array(["mu_app"] * n), grid.copy(), np.full(n, data.R_p[0]), np.full(n, data.R_cell[0]),
                              np.full(n, np.nan), np.ones(n), np.ones(n), np.array(["heldout"] * n), [""] * n)
-            ys = [float(v) for v in fwd.predict(np.array(x), g)]
-            curves[f"{case}:{which}"] = ys
+            curves[f"{case}:{which}"] = [float(v) for v in fwd.predict(np.array(x), g)]
     figure(data, paper_rows, grid, curves, cases)
     lines = ["# The real closed loop: indentation-calibrated cell against micropipette aspiration "
              "(generated by validation/loop_real.py)", "",
-             f"Resolution {args.resolution}; {time.perf_counter() - t0:.0f} s. Data: `{DATA.relative_to(ROOT)}` "
+             f"Resolution {args.resolution}; {wall:.0f} s. Data: `{DATA.relative_to(ROOT)}` "
              "(Tsai, Frank & Waugh 1993 and Hochmuth & Needham 1990 fitted, except the latter's 1 kPa point, held out; "
-             "values, σ and assumptions in the file). "
+             "values, σ and assumptions in the file; μ_app compared in log with the stated relative σ). "
              f"Indentation: {ind['source']}: G = {ind['G']:.4g} Pa, μ = {ind['mu']:.4g} Pa·s (log-sd {ind['mu_log_sd']:.3f}), "
              f"γ = {ind['gamma'] * 1e6:.3g} pN/µm.", "",
              "## 1. The paper's Maxwell cell predicts the aspiration (FE, apparent viscosity by the m = 6 relation)", "",
@@ -112,37 +129,37 @@ def main():
               "measured 50–500 Pa·s by one to seven orders of magnitude and cannot make μ_app fall with pressure "
               "from a finite value.", ""]
     for case, rep in cases.items():
-        b, a = rep["base"], rep["after"]
         title = {"indentation_prior": "2. Loop with the indentation posterior of μ as prior (at ~5 s⁻¹)",
                  "aspiration_only": "3. Loop on the aspiration data alone (μ free)"}[case]
         lines += [f"## {title}", "", f"Verdict: **{rep['verdict']}**", "",
-                  "| | χ²/dof fitted | RMS σ fitted | RMS σ held out | RMS rel. held out | χ² all rows |", "|---|---|---|---|---|---|"]
-        for nm, r in (("base", b), ("after", a)):
-            h = r["errors_heldout"]
-            allchi = r["errors_fit"]["chi2"] + h["chi2"]
-            lines.append(f"| {nm} | {r['chi2_dof']:.3g} | {r['errors_fit']['rms_std']:.3g} | {h['rms_std']:.3g} | "
-                         f"{h['rms_rel']:.3g} | {allchi:.3g} |")
-        lines += ["", "| candidate | score | p | share of χ² |", "|---|---|---|---|"]
+                  "| candidate (score test at the null) | score | p | share of χ² |", "|---|---|---|---|"]
         for c in rep["candidates"]:
             lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} |")
-        if rep.get("partial_fit"):
-            r = rep["partial_fit"]
-            h = r["errors_heldout"]
-            lines.insert(len(lines) - 3 - len(rep["candidates"]),  # after the "after" row
-                         f"| with {r['effect']} (partial) | {r['chi2_dof']:.3g} | {r['errors_fit']['rms_std']:.3g} | "
-                         f"{h['rms_std']:.3g} | {h['rms_rel']:.3g} | {r['errors_fit']['chi2'] + h['chi2']:.3g} |")
-        for r in rep["refits"]:
-            p = r["params"][r["effect"]]
-            if r["effect"] == "film_rel":
-                # what the film would have to be: δ = μ_plasma R_cell / (film_rel μ)
-                delta = 1.2e-3 * 4.0e-6 / (max(p["median"], 1e-12) * r["params"]["mu"]["median"])
-                lines.append(f"\n(The film's fitted size means δ = {delta * 1e9:.3g} nm for plasma of 1.2 mPa·s.)")
-            lines.append(f"\nRefit with {r['effect']}: χ²/dof {r['chi2_dof']:.3g}, ΔAIC {r['delta_aic']:.1f} ± "
-                         f"{r['delta_aic_se']:.1f}, log BF {r['log_bayes_factor']:.1f}; {r['effect']} = {p['median']:.3g} "
-                         f"[{p['lo95']:.3g}, {p['hi95']:.3g}], μ = {r['params']['mu']['median']:.4g} Pa·s, "
-                         f"γ = {r['params']['gamma']['median'] * 1e6:.3g} pN/µm")
+        lines += ["", "Error before and after (fitted rows: χ²/dof and RMS in σ; held-out row: RMS in σ and relative):", "",
+                  "| model | χ²/dof fitted | RMS σ fitted | RMS σ held out | RMS rel. held out | ΔAIC ± se | log BF | "
+                  "parameter [95 %] | μ (Pa·s) | γ (pN/µm) |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in [dict(rep["base"], effect=None)] + rep["refits"]:
+            h, e = r["errors_heldout"], r["effect"]
+            par = (f"{e} = {r['params'][e]['median']:.3g} [{r['params'][e]['lo95']:.3g}, {r['params'][e]['hi95']:.3g}]"
+                   if e else "—")
+            aic = f"{r['delta_aic']:.1f} ± {r['delta_aic_se']:.1f}" if e else "—"
+            bf = f"{r['log_bayes_factor']:.1f}" if e else "—"
+            lines.append(f"| {'base' if not e else '+ ' + e} | {r['chi2_dof']:.3g} | {r['errors_fit']['rms_std']:.3g} | "
+                         f"{h['rms_std']:.3g} | {h['rms_rel']:.3g} | {aic} | {bf} | {par} | "
+                         f"{r['params']['mu']['median']:.4g} | {r['params']['gamma']['median'] * 1e6:.3g} |")
+            if e == "film_rel":
+                delta = 1.2e-3 * 4.0e-6 / (max(r["params"][e]["median"], 1e-12) * r["params"]["mu"]["median"])
+                lines.append(f"|  | (the film's size means δ = {delta * 1e9:.2g} nm for plasma of 1.2 mPa·s) | | | | | | | | |")
         lines.append(f"\nFull report: `docs/validation/loop_real/{case}/report.md`.\n")
-    lines += ["## What the data support and what the model assumes", "",
+    lines += ["## Reading", "",
+              "- The paper's cell is far off: the loop flags misfit in both readings (χ² p < 1e-9).",
+              "- With the indentation posterior as the prior on μ, every candidate scores, but no refit removes the "
+              "misfit. The film would need a plasma layer thinner than an atom. No candidate is blamed.",
+              "- On the aspiration data alone, shear-thinning scores first and its refit improves most (b in the "
+              "table; DATA.md quotes b ≈ 0.52 for Tsai et al., unverified). The two laboratories' data still disagree "
+              "with one power law (Tsai: a factor 10 over 98 → 882 Pa; Hochmuth & Needham: 1.4 over 0.5 → 2 kPa), "
+              "so the misfit remains and the loop does not declare it explained.", "",
+              "## What the data support and what the model assumes", "",
               "- Supported by the aspiration data: μ_app falls with pressure (Tsai 500 → 50 Pa·s over 98 → 882 Pa).",
               "- Assumed: λ = 1/6 s (so μ from indentation is G/6, not measured), γ's literature prior, R_cell = 4 µm, "
               "the Hochmuth–Needham points read linearly off their abstract's fit, the σ of every point, m = 6.",
@@ -152,8 +169,8 @@ def main():
               "matched rates no rate law can close that gap. It sits on the assumed λ = 1/6 s (μ = G λ is not "
               "measured by a stiffness), on m = 6, or on the cells.", "",
               "![μ_app against pressure](loop_real.png)"]
-    write_outputs("loop_real", dict(resolution=args.resolution, indentation=ind, paper_cell=paper_rows,
-                                    loop={k: v for k, v in cases.items()}, grid_Pa=list(grid), curves=curves), lines)
+    write_outputs("loop_real", dict(resolution=args.resolution, wall_s=wall, indentation=ind, paper_cell=paper_rows,
+                                    loop=cases, grid_Pa=list(grid), curves=curves), lines)
 
 
 def figure(data, paper_rows, grid, curves, cases):
@@ -175,8 +192,10 @@ def figure(data, paper_rows, grid, curves, cases):
     styles = {"indentation_prior": "tab:red", "aspiration_only": "tab:blue"}
     for case, rep in cases.items():
         ax.plot(grid, curves[f"{case}:base"], "--", color=styles[case], label=f"base fit ({case.replace('_', ' ')})")
-        lab = rep["chosen"] or (f"{rep['partial']} (partial)" if rep.get("partial") else "no effect")
-        ax.plot(grid, curves[f"{case}:after"], "-", color=styles[case], label=f"+ {lab} ({case.replace('_', ' ')})")
+        best, how = best_refit(rep)
+        if best is not None:
+            ax.plot(grid, curves[f"{case}:best"], "-", color=styles[case],
+                    label=f"+ {best['effect']} ({how}; {case.replace('_', ' ')})")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("aspiration pressure ΔP (Pa)")

@@ -48,6 +48,21 @@ def _thickening(mu, dP):
 
 
 def one(task):
+    """One loop run; an exception is recorded with the task, never lost with the pool."""
+    import traceback
+
+    try:
+        return _one(task)
+    except Exception as exc:  # noqa: BLE001 - recorded and reported
+        kind, effect, seed = task[:3]
+        print(f"{kind} {effect} seed {seed}: ERROR {type(exc).__name__}: {exc}", flush=True)
+        return dict(kind=kind, effect=effect, seed=seed, error=f"{type(exc).__name__}: {exc}",
+                    traceback=traceback.format_exc(), truth=None, flagged=None, first=None, chosen=None,
+                    verdict="error", chi2_dof_before=float("nan"), chi2_dof_after=float("nan"),
+                    heldout_rms_before=float("nan"), heldout_rms_after=float("nan"), wall_s=0.0)
+
+
+def _one(task):
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
