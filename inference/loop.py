@@ -10,7 +10,11 @@
    direction), whitened and projected off the base parameters' Jacobian, gives
    S = (s⊥ᵀ r)² / s⊥ᵀ s⊥ ~ χ²₁ under the base model, and the share of χ² it can explain,
    S / χ². A candidate whose signature points the wrong way (s⊥ᵀ r ≤ 0) explains nothing.
-4. **Add** the leading candidates (positive score, best first, at most ``max_refits``),
+   A scan of each candidate's size (base parameters held, μ re-optimised) measures what
+   a finite effect can explain, which the first-order score can miss; candidates are
+   ranked by the larger of the two (S, or the scan's Δχ²).
+4. **Add** the leading candidates (best first, at most ``max_refits``), starting each refit
+   at the scan's best size,
    refit each, and compare with the base model: ΔAIC with its standard error from the
    pointwise χ² differences (as for LOO differences), and a Laplace Bayes factor.
    The chosen effect is the best refit whose remaining χ² is within the noise
@@ -407,6 +411,47 @@ def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
                 signature_norm=math.sqrt(ss))
 
 
+SCAN = (0.1, 0.25, 0.5, 0.75)  # effect sizes of the scan, as fractions of the candidate's upper bound
+
+
+def scan(fwd: Forward, base: Fit, cand: Candidate, prior: Prior) -> dict:
+    """Finite-size trace of ``cand``: the total χ² (data and priors) with the effect at a
+    few sizes (its step and :data:`SCAN` × its upper bound), the base parameters held at
+    the base fit except log μ, which is re-optimised (free of FE for a liquid drop: μ is
+    a time scale). It sees what the score test at the null can miss, an effect whose
+    first-order signature is weak or points elsewhere while its finite size fits."""
+    data = fwd.data.subset(fwd.data.role == "fit")
+    probe = Forward(fwd.data, (cand.name,), G=fwd.G, edge=fwd.edge, resolution=fwd.resolution, mu_ref=fwd.mu_ref,
+                    indent_resolution=fwd.indent_resolution, shear_rate_ref=fwd.shear_rate_ref, _cache=fwd._cache)
+    names = probe.names
+    i_mu = names.index("log_mu")
+    lo, hi = prior.bounds["log_mu"]
+
+    def total(x):
+        r = data.standardise(probe.predict(x, data))
+        r = np.where(np.isfinite(r), r, 1e3)
+        return float(np.sum(r**2) + np.sum(prior.residuals(names, x) ** 2))
+
+    base_total = base.chi2 + base.prior_chi2
+    best = dict(value=0.0, total=base_total, x=np.concatenate([base.x, [0.0]]))
+    for v in [cand.step] + [f * cand.upper for f in SCAN]:
+        x = np.concatenate([base.x, [v]])
+        if math.isinf(fwd.G):
+            def f_mu(m, x=x):
+                y = x.copy()
+                y[i_mu] = m
+                return total(y)
+            o = optimize.minimize_scalar(f_mu, bounds=(max(lo, x[i_mu] - 2.0), min(hi, x[i_mu] + 2.0)),
+                                         method="bounded", options=dict(xatol=1e-3))
+            x[i_mu] = o.x
+        t = total(x)
+        if t < best["total"]:
+            best = dict(value=float(v), total=t, x=x)
+    fwd.n_fe += probe.n_fe
+    return dict(scan_best=best["value"], scan_delta_chi2=float(base_total - best["total"]),
+                scan_share=float((base_total - best["total"]) / max(base.chi2, 1e-300)), x=best["x"])
+
+
 # --------------------------------------------------------------------------- the loop
 def _errors(fwd, x, d, pred=None) -> dict:
     pred = fwd.predict(x, d) if pred is None else pred
@@ -461,15 +506,26 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         report["after"] = report["base"]
         report["n_fe"] = fwd.n_fe
         return report
-    lead = [s for s in scores if s["score"] > 0][:max_refits]
+    # finite-size trace: a scan of each candidate's size; the candidates are ranked by
+    # the χ² the better of the two traces removes (the score's is S, the scan's Δχ²)
+    say("scanning the candidates' sizes")
+    starts = {}
+    for s in scores:
+        sc = scan(fwd, base, candidate(s["effect"]), prior)
+        starts[s["effect"]] = sc.pop("x")
+        s.update(sc)
+        s["explained"] = max(s["score"], s["scan_delta_chi2"])
+    scores.sort(key=lambda s: -s["explained"])
+    report["candidates"] = scores
+    lead = [s for s in scores if s["explained"] > 0][:max_refits]
     best = None
     for s in lead:
         cand = candidate(s["effect"])
         say(f"refitting with {cand.name}")
         fe = Forward(data, (cand.name,), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
                      shear_rate_ref=shear_rate_ref, _cache=fwd._cache)
-        # start from the base fit with the effect at the size its score suggests
-        start = np.concatenate([base.x, [min(4 * cand.step, cand.upper)]])
+        # start where the scan found the effect's best size (its step if the scan found none)
+        start = starts[cand.name] if s["scan_best"] > 0 else np.concatenate([base.x, [min(4 * cand.step, cand.upper)]])
         f = fit(fe, prior, x0=start)
         if f.chi2 + f.prior_chi2 > base.chi2 + base.prior_chi2:
             # a local minimum worse than the null: restart from the base fit itself
@@ -604,9 +660,10 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
         lines.append(f"| {name} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['errors_fit']['rms_std']:.3g} | "
                      f"{h.get('rms_std', float('nan')):.3g} | {h.get('rms_rel', float('nan')):.3g} |")
     lines += ["", "Candidates (score test at the null, projected off the base parameters):", "",
-              "| effect | score S | p | share of χ² |", "|---|---|---|---|"]
+              "| effect | score S | p | share of χ² | scan: Δχ² at best size (size) |", "|---|---|---|---|---|"]
     for c in report["candidates"]:
-        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} |")
+        sc = f"{c['scan_delta_chi2']:.3g} ({c['scan_best']:.3g})" if "scan_delta_chi2" in c else "—"
+        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} |")
     if report["refits"]:
         lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 %] | explains |",
                   "|---|---|---|---|---|---|---|"]

@@ -132,9 +132,11 @@ def main():
         title = {"indentation_prior": "2. Loop with the indentation posterior of μ as prior (at ~5 s⁻¹)",
                  "aspiration_only": "3. Loop on the aspiration data alone (μ free)"}[case]
         lines += [f"## {title}", "", f"Verdict: **{rep['verdict']}**", "",
-                  "| candidate (score test at the null) | score | p | share of χ² |", "|---|---|---|---|"]
+                  "| candidate | score test at the null (p) | share of χ² | scan: Δχ² at best size (size) |",
+                  "|---|---|---|---|"]
         for c in rep["candidates"]:
-            lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} |")
+            sc = f"{c['scan_delta_chi2']:.3g} ({c['scan_best']:.3g})" if "scan_delta_chi2" in c else "—"
+            lines.append(f"| {c['label']} | {c['score']:.3g} ({c['p_value']:.2g}) | {c['share']:.2f} | {sc} |")
         lines += ["", "Error before and after (fitted rows: χ²/dof and RMS in σ; held-out row: RMS in σ and relative):", "",
                   "| model | χ²/dof fitted | RMS σ fitted | RMS σ held out | RMS rel. held out | ΔAIC ± se | log BF | "
                   "parameter [95 %] | μ (Pa·s) | γ (pN/µm) |", "|---|---|---|---|---|---|---|---|---|---|"]
