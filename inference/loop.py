@@ -347,7 +347,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
     def resid(x):
         pred = fwd.predict(x, data)
         r = data.standardise(pred)
-        r = np.where(np.isfinite(r), r, 1e3)  # a blocked run where the cell entered
+        r = np.where(np.isfinite(r), r, 1e3)  # no prediction (e.g. no μ_app: the model cell is held)
         return np.concatenate([r, prior.residuals(names, x)])
 
     def jac(x):
