@@ -58,7 +58,7 @@ def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
 
     from . import __version__
     from .experiments.indent import IndentProtocol
-    from .figures import fig6, fig8, fig9, fig12
+    from .figures import fig6, fig8, fig9, fig10, fig12
     from .units import TransitGroups, transit_to_si
     from .viz import nearest_frame, record_run, render, write_series
 
@@ -78,11 +78,12 @@ def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
     numbers["stores"] = stores
     pr.note(", ".join(f"{k}: {v} runs" for k, v in stores.items()))
 
-    pr.stage("Figs. 8 and 9: FE points, Eq. 21/22 and the surrogate with its 95 % band")
+    pr.stage("Figs. 8, 9 and 10: FE points, Eq. 21/22 and the surrogate with its 95 % band")
     n = 25 if quick else 60
     numbers["fig8"] = fig8(em, out / "fig8.png", n=n)
     numbers["fig9"] = fig9(em, out / "fig9.png", n=n)
-    figs["fig8"], figs["fig9"] = "fig8.png", "fig9.png"
+    numbers["fig10"] = fig10(em, out / "fig10.png", n=n)
+    figs["fig8"], figs["fig9"], figs["fig10"] = "fig8.png", "fig9.png", "fig10.png"
 
     pr.stage("Table 1 calibration (paper model: λ = 1/6 s, γ = 31 pN/µm; emcee)")
     cal_dir = out / "calibration"
@@ -160,7 +161,7 @@ def _markdown(nb: dict, figs: dict) -> str:
     L = [f"# transit demo (oracle {nb['oracle_version']}{', quick' if nb['quick'] else ''})", "",
          f"Made by `transit demo` in {nb['wall_s']:.0f} s. Every number is in `report.json`.", "",
          "## Shipped data", "", ", ".join(f"`{k}.h5`: {v} runs" for k, v in nb["stores"].items()), "",
-         "## Figs. 8 and 9", "", "![Fig. 8](fig8.png)", "", "![Fig. 9](fig9.png)", "",
+         "## Figs. 8, 9 and 10", "", "![Fig. 8](fig8.png)", "", "![Fig. 9](fig9.png)", "", "![Fig. 10](fig10.png)", "",
          "## Table 1 calibration (paper model)", "", f"Convergence: {nb['calibration']['gate']}.", "",
          "| fMLP (M) | G (Pa) [95 %] | μ (Pa·s) [95 %] | fold change of G [95 %] |", "|---|---|---|---|"]
     for row in nb["calibration"]["levels"]:

@@ -98,6 +98,44 @@ def fig9(em, path, n: int = 60) -> dict:
     return out
 
 
+def fig10(em, path, n: int = 50) -> dict:
+    """Small a*: transit T* against a* (FE down to a* = 0.25, Eq. 22, the surrogate where it
+    was trained, a* ≥ 1) and the micropipette-like entry time of the same cell (FE, mouth edge
+    radius a*), the a* → 0 limit of the paper's Fig. 10 (γ* = 0.28)."""
+    from surrogate.baseline import eq22
+
+    plt = _plt()
+    d = json.loads((VALIDATION / "aspiration.json").read_text())
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    out = {}
+    for R, col in zip((0.625, 0.75), ("tab:blue", "tab:green")):
+        a = np.geomspace(0.2, 50.0, n)
+        ax.plot(a, eq22(R, a), "--", color=col, lw=1, label=f"Eq. 22, R* = {R}")
+        a_in = a[a >= 1.0]
+        X = np.stack([np.full(len(a_in), np.inf), np.full(len(a_in), R), a_in, np.full(len(a_in), GAMMA_STAR)], -1)
+        med, lo, hi = _band(em, X)
+        ax.fill_between(a_in, lo, hi, color=col, alpha=0.25, lw=0)
+        ax.plot(a_in, med, "-", color=col, label=f"surrogate (trained a* ≥ 1), R* = {R}")
+        tr = [r for r in d["transit"] if r["R_star"] == R and r["status"] == "passed"]
+        ax.plot([r["a_star"] for r in tr], [r["T_star"] for r in tr], "o", color=col, mec="k", label=f"FE transit, R* = {R}")
+        asp = [r for r in d["aspiration"] if r["R_star"] == R and r["gamma_star"] == GAMMA_STAR]
+        if asp:
+            ax.plot([r["a_star"] for r in asp], [r["entry_time_star"] for r in asp], "s", color=col, mfc="none", ms=8,
+                    label=f"FE pipette entry, R_p/R_cell = {R}")
+        out[f"R{R}"] = dict(transit=[(r["a_star"], r["T_star"]) for r in tr],
+                            pipette=[(r["a_star"], r["entry_time_star"]) for r in asp])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("a* = a/R_cell (pipette: mouth edge radius / R_cell)")
+    ax.set_ylabel("T*")
+    ax.set_title("Fig. 10: small a*, the micropipette limit (γ* = 0.28)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def posterior_draws(posterior_h5, n: int = 200, seed: int = 0):
     """(levels_M, G (n, L), μ (n, L), γ (n, L)) drawn from a calibration's physical samples."""
     import h5py
@@ -173,4 +211,4 @@ def fig6(result, stiffness_nN_per_um: float, path) -> dict:
                 stiffness_measured=stiffness_nN_per_um)
 
 
-__all__ = ["fig6", "fig8", "fig9", "fig12", "posterior_draws"]
+__all__ = ["fig6", "fig8", "fig9", "fig10", "fig12", "posterior_draws"]
