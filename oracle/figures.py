@@ -24,6 +24,20 @@ def _plt():
     return plt
 
 
+def _finish(fig, ax, path, xlabel, ylabel, title, loglog=True, legend_size=8):
+    """Axes labels, log scales, legend and the PNG: the common end of the line figures."""
+    if loglog:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    fig.clf()
+
+
 def _band(em, X):
     m, s = em.predict_log(X, return_std=True)
     return np.exp(m), np.exp(m - 1.96 * s), np.exp(m + 1.96 * s)
@@ -86,14 +100,7 @@ def fig9(em, path, n: int = 60) -> dict:
         ax.plot([g["a_star"] for g in pts], [g["T_star"] for g in pts], "o", color=col, mec="k")
         out[f"R{R}"] = dict(a=a.tolist(), surrogate=med.tolist(), lo=lo.tolist(), hi=hi.tolist(),
                             fe=[(g["a_star"], g["T_star"]) for g in pts])
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("a* = a/R_cell")
-    ax.set_ylabel("T*")
-    ax.set_title("Fig. 9: viscous limit; FE (points), Eq. 22 (dashed), surrogate ± 95 % (band)", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _finish(fig, ax, path, "a* = a/R_cell", "T*", "Fig. 9: viscous limit; FE (points), Eq. 22 (dashed), surrogate ± 95 % (band)")
     plt.close(fig)
     return out
 
@@ -124,14 +131,8 @@ def fig10(em, path, n: int = 50) -> dict:
                     label=f"FE pipette entry, R_p/R_cell = {R}")
         out[f"R{R}"] = dict(transit=[(r["a_star"], r["T_star"]) for r in tr],
                             pipette=[(r["a_star"], r["entry_time_star"]) for r in asp])
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("a* = a/R_cell (pipette: mouth edge radius / R_cell)")
-    ax.set_ylabel("T*")
-    ax.set_title("Fig. 10: small a*, the micropipette limit (γ* = 0.28)", fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _finish(fig, ax, path, "a* = a/R_cell (pipette: mouth edge radius / R_cell)", "T*",
+            "Fig. 10: small a*, the micropipette limit (γ* = 0.28)", legend_size=7)
     plt.close(fig)
     return out
 
