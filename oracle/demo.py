@@ -107,16 +107,34 @@ def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
                              n_draws=60 if quick else 200)
     figs["fig12"] = "fig12.png"
 
-    pr.stage("FE runs with renders: indentation (Figs. 5, 6) and transit (Fig. 11)")
+    pr.stage("FE runs with renders: indentation (Figs. 5, 6), transit meshes (Fig. 7) and pressure (Fig. 11)")
+    from inference.data import read_stiffness
+    from .experiments.indent import run_indent
+
     lev0 = s["levels"][0]
+    measured = read_stiffness(DATA / "measured" / "worthen1989_stiffness.csv")
     prot = IndentProtocol(G=lev0["G_Pa"]["median"], mu=lev0["mu_Pa_s"]["median"], gamma=31e-6)
     ind, frames = record_run("indent", protocol=prot, resolution="coarse", every=4)
-    numbers["fig6"] = fig6(ind, 0.540, out / "fig6.png")
+    runs, k_meas, labels = [ind], [float(measured.k[0]) * 1e3], [f"{lev0['fmlp_M']:g} M"]
+    for j, row in enumerate(s["levels"][1:], start=1):
+        pj = IndentProtocol(G=row["G_Pa"]["median"], mu=row["mu_Pa_s"]["median"], gamma=31e-6)
+        runs.append(run_indent(pj, resolution="coarse"))
+        k_meas.append(float(measured.k[j]) * 1e3)
+        labels.append(f"{row['fmlp_M']:g} M")
+    numbers["fig6"] = fig6(runs, k_meas, out / "fig6.png", labels=labels)
     figs["fig6"] = "fig6.png"
     for t, name in ((0.294, "fig5_max"), (0.588, "fig5_return")):
-        render(nearest_frame(frames, t), out / f"{name}.png", title=f"indentation, t = {t} s ({name[5:]})")
+        render(nearest_frame(frames, t), out / f"{name}.png", outline=frames[0],
+               title=f"indentation, t = {t} s ({name[5:]}); grey: undeformed")
         figs[name] = f"{name}.png"
     write_series(frames, out / "vtk_indent", "indent")
+    for a_star, tag in ((2.19, "a"), (44.2, "b")):
+        g7 = transit_to_si(TransitGroups(R_star=0.625, a_star=a_star, gamma_star=0.28, G_star=80.0))
+        r7, f7 = record_run("transit", params=g7, resolution="coarse", every=2)
+        if f7:
+            render(f7[int(0.5 * len(f7))], out / f"fig7{tag}.png", show_edges=True,
+                   title=f"Fig. 7{tag.upper()}: G* = 80, R* = 0.625, a* = {a_star}")
+            figs[f"fig7{tag}"] = f"fig7{tag}.png"
     prm = transit_to_si(TransitGroups(R_star=0.625, a_star=1.25, gamma_star=31e-6 / (40.0 * 2.5e-6),
                                       G_star=lev0["G_Pa"]["median"] / 40.0),
                         R_cell=4e-6, mu=lev0["mu_Pa_s"]["median"], delta_P=40.0)
@@ -174,7 +192,8 @@ def _markdown(nb: dict, figs: dict) -> str:
           "## Fig. 12", "", "![Fig. 12](fig12.png)", "",
           "## FE runs", "", f"Indentation at the 0 M posterior median: stiffness {nb['fig6']['stiffness_fe']:.3g} nN/µm "
           f"(measured {nb['fig6']['stiffness_measured']:g}).", "", "![Fig. 6](fig6.png)", "",
-          "![Fig. 5, maximum indentation](fig5_max.png)", "", "![Fig. 5, return](fig5_return.png)", ""]
+          "![Fig. 5, maximum indentation](fig5_max.png)", "", "![Fig. 5, return](fig5_return.png)", "",
+          "![Fig. 7A](fig7a.png)", "", "![Fig. 7B](fig7b.png)", ""]
     if "fig11" in figs:
         t = nb["transit_fe"]
         L += [f"Transit (R_min 2.5 µm, a 5 µm, ΔP 40 Pa, 0 M cell): {t['status']}, T = {t['T_s']:.3g} s.", "",

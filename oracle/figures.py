@@ -187,29 +187,36 @@ def fig12(em, posterior_h5, path, n_R: int = 40, n_draws: int = 200, delta_P: fl
     return out
 
 
-def fig6(result, stiffness_nN_per_um: float, path) -> dict:
-    """Force–depth of one indentation (both strokes) with the measured stiffness as a line
-    through the origin of the loading branch."""
+def fig6(results, stiffness_nN_per_um, path, labels=None) -> dict:
+    """Force–depth of indentations (both strokes) with the measured stiffness of each as a
+    line through the origin: ``results`` and ``stiffness_nN_per_um`` are lists (one per
+    fMLP level) or single values."""
     plt = _plt()
-    d = result.depth * 1e6
-    F = result.force * 1e9
-    turn = int(np.argmax(d))
-    fig, ax = plt.subplots(figsize=(5.6, 4.2))
-    ax.plot(d[:turn + 1], F[:turn + 1], "-", color="tab:blue", label="FE loading")
-    ax.plot(d[turn:], F[turn:], "-", color="tab:red", label="FE unloading")
-    dd = np.linspace(0, d.max(), 10)
-    ax.plot(dd, stiffness_nN_per_um * dd, "k--", lw=1, label=f"measured stiffness {stiffness_nN_per_um:g} nN/µm")
+    if not isinstance(results, (list, tuple)):
+        results, stiffness_nN_per_um = [results], [stiffness_nN_per_um]
+    labels = labels or [""] * len(results)
+    fig, ax = plt.subplots(figsize=(5.8, 4.4))
+    out = []
+    for k, (res, k_meas, lab) in enumerate(zip(results, stiffness_nN_per_um, labels)):
+        col = f"C{k}"
+        d, F = res.depth * 1e6, res.force * 1e9
+        turn = int(np.argmax(d))
+        ax.plot(d[:turn + 1], F[:turn + 1], "-", color=col, label=f"{lab} FE, {res.stiffness * 1e3:.3g} nN/µm")
+        ax.plot(d[turn:], F[turn:], ":", color=col)
+        dd = np.linspace(0, d.max(), 10)
+        ax.plot(dd, k_meas * dd, "--", color=col, lw=1, alpha=0.8, label=f"{lab} measured {k_meas:g} nN/µm")
+        p = res.protocol
+        out.append(dict(label=lab, G=p.G, mu=p.mu, depth_um=d.tolist(), force_nN=F.tolist(),
+                        stiffness_fe=res.stiffness * 1e3, stiffness_measured=k_meas))
     ax.set_xlabel("depth (µm)")
     ax.set_ylabel("force (nN)")
-    p = result.protocol
-    ax.set_title(f"Fig. 6: indentation, G = {p.G:g} Pa, μ = {p.mu:g} Pa·s, γ = {p.gamma * 1e6:g} pN/µm; "
-                 f"FE stiffness {result.stiffness * 1e3:.3g} nN/µm", fontsize=8)
-    ax.legend(fontsize=8)
+    ax.set_title("Fig. 6: indentation, loading (solid) and unloading (dotted); Worthen 1989 stiffness (dashed)",
+                 fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-    return dict(depth_um=d.tolist(), force_nN=F.tolist(), stiffness_fe=result.stiffness * 1e3,
-                stiffness_measured=stiffness_nN_per_um)
+    return dict(levels=out, stiffness_fe=out[0]["stiffness_fe"], stiffness_measured=out[0]["stiffness_measured"])
 
 
 __all__ = ["fig6", "fig8", "fig9", "fig10", "fig12", "posterior_draws"]

@@ -112,9 +112,22 @@ def body_outlines(bodies, t_scaled: float, box, length_um: float, n: int = 300) 
     return lines
 
 
-def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(1000, 800)) -> Path:
+def boundary_segments(frame: Frame) -> list[np.ndarray]:
+    """The cell's surface in the section (edges of one triangle only, the symmetry axis left
+    out), as 2-point segments in µm."""
+    tri = frame.triangles
+    e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    segs = [frame.points[pair] for pair in uniq[count == 1]]
+    return [sg for sg in segs if not np.all(np.abs(sg[:, 0]) < 1e-9)]  # not the symmetry axis
+
+
+def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(1000, 800), outline: Frame | None = None,
+           show_edges: bool = False) -> Path:
     """Off-screen PNG of one frame: the cell section mirrored about the axis, coloured by
-    pressure (Pa) with a colour bar, and the bodies' outlines in black."""
+    pressure (Pa) with a colour bar, and the bodies' outlines in black; ``outline``: a
+    frame (e.g. the first) whose surface is drawn dashed-grey on top (the paper's
+    superimposed configurations); ``show_edges``: the mesh (the paper's Fig. 7)."""
     import pyvista as pv
 
     pv.OFF_SCREEN = True
@@ -123,7 +136,7 @@ def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(100
     mirror.points[:, 0] *= -1.0
     p = pv.Plotter(off_screen=True, window_size=list(window))
     p.set_background("white")
-    kw = dict(scalars="pressure_Pa", cmap="jet", clim=clim, show_edges=False)
+    kw = dict(scalars="pressure_Pa", cmap="jet", clim=clim, show_edges=show_edges, edge_color="#4d4d4d")
     p.add_mesh(grid, scalar_bar_args=dict(title="pressure (Pa)", color="black", vertical=True,
                                           position_x=0.85, position_y=0.2, height=0.6, width=0.06), **kw)
     p.add_mesh(mirror, show_scalar_bar=False, **kw)
@@ -136,6 +149,12 @@ def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(100
             for sgn in (1.0, -1.0):
                 pts = np.column_stack([sgn * seg[:, 0], seg[:, 1], np.full(len(seg), 0.01)])
                 p.add_mesh(pv.lines_from_points(pts), color="black", line_width=3)
+    if outline is not None:
+        segs = boundary_segments(outline)
+        for sgn in (1.0, -1.0):
+            pts = np.concatenate([[[sgn * a[0], a[1], 0.02], [sgn * b[0], b[1], 0.02]] for a, b in segs])
+            lines = np.concatenate([[2, 2 * k, 2 * k + 1] for k in range(len(segs))])
+            p.add_mesh(pv.PolyData(pts, lines=lines), color="#737373", line_width=2)
     p.view_xy()
     p.add_text(title or f"t = {frame.t:.3g} s", font_size=11, color="black")
     p.camera.zoom(1.2)

@@ -36,7 +36,7 @@ def test_demo_quick_end_to_end(tmp_path, capsys):
     fig12 = nb["fig12"]["a5_level1e-06"]
     assert fig12["lo"][0] < fig12["median"][0] < fig12["hi"][0]
     md = (out / "report.md").read_text()
-    for png in ("fig5_max", "fig5_return", "fig6", "fig8", "fig9", "fig10", "fig11", "fig12"):
+    for png in ("fig5_max", "fig5_return", "fig6", "fig7a", "fig7b", "fig8", "fig9", "fig10", "fig11", "fig12"):
         assert f"({png}.png)" in md
         _png_ok(out / f"{png}.png")
     for png in ("calibration/corner.png", "calibration/predictive.png", "loop/residuals.png"):
