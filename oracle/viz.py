@@ -126,7 +126,7 @@ def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(100
            show_edges: bool = False) -> Path:
     """Off-screen PNG of one frame: the cell section mirrored about the axis, coloured by
     pressure (Pa) with a colour bar, and the bodies' outlines in black; ``outline``: a
-    frame (e.g. the first) whose surface is drawn dashed-grey on top (the paper's
+    frame (e.g. the first) whose surface is drawn in grey on top (the paper's
     superimposed configurations); ``show_edges``: the mesh (the paper's Fig. 7)."""
     import pyvista as pv
 
@@ -160,8 +160,10 @@ def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(100
     p.camera.zoom(1.2)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    p.screenshot(str(path))
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    p.screenshot(str(tmp))
     p.close()
+    os.replace(tmp, path)  # never a half-written image under the final name
     return path
 
 
