@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, stats
@@ -197,6 +197,10 @@ class Forward:
     def names(self) -> list[str]:
         base = ["log_mu", "log_gamma"] + (["log_G"] if self.G is None else [])
         return base + list(self.effects)
+
+    def with_effects(self, effects) -> "Forward":
+        """The same forward model with other effects, sharing the FE cache (FE count from 0)."""
+        return replace(self, effects=tuple(effects), n_fe=0)
 
     def unpack(self, x):
         p = dict(zip(self.names, x))
@@ -389,9 +393,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
 def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
     """Score test of ``cand`` at its null value around the base fit."""
     data = fwd.data.subset(fwd.data.role == "fit")
-    probe = Forward(fwd.data, effects=tuple(fwd.effects) + (cand.name,), G=fwd.G, edge=fwd.edge,
-                    resolution=fwd.resolution, mu_ref=fwd.mu_ref, indent_resolution=fwd.indent_resolution,
-                    shear_rate_ref=fwd.shear_rate_ref, _cache=fwd._cache)
+    probe = fwd.with_effects(tuple(fwd.effects) + (cand.name,))
     x1 = np.concatenate([base.x, [cand.step]])
     s = (data.standardise(probe.predict(x1, data)) - data.standardise(base.pred[fwd.data.role == "fit"])) / cand.step
     fwd.n_fe += probe.n_fe
@@ -421,8 +423,7 @@ def scan(fwd: Forward, base: Fit, cand: Candidate, prior: Prior) -> dict:
     a time scale). It sees what the score test at the null can miss, an effect whose
     first-order signature is weak or points elsewhere while its finite size fits."""
     data = fwd.data.subset(fwd.data.role == "fit")
-    probe = Forward(fwd.data, (cand.name,), G=fwd.G, edge=fwd.edge, resolution=fwd.resolution, mu_ref=fwd.mu_ref,
-                    indent_resolution=fwd.indent_resolution, shear_rate_ref=fwd.shear_rate_ref, _cache=fwd._cache)
+    probe = fwd.with_effects((cand.name,))
     names = probe.names
     i_mu = names.index("log_mu")
     lo, hi = prior.bounds["log_mu"]
@@ -522,8 +523,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     for s in lead:
         cand = candidate(s["effect"])
         say(f"refitting with {cand.name}")
-        fe = Forward(data, (cand.name,), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
-                     shear_rate_ref=shear_rate_ref, _cache=fwd._cache)
+        fe = fwd.with_effects((cand.name,))
         # start where the scan found the effect's best size (its step if the scan found none)
         start = starts[cand.name] if s["scan_best"] > 0 else np.concatenate([base.x, [min(4 * cand.step, cand.upper)]])
         f = fit(fe, prior, x0=start)
