@@ -157,14 +157,24 @@ class Job:
     key: str = ""
 
 
+def _objective_rate(point: dict) -> str:
+    from .materials import RATES
+
+    rate = point.get("objective_rate", "upper")
+    if rate not in RATES:
+        raise ParameterError(f"objective_rate must be one of {RATES}, got {rate!r}")
+    return rate
+
+
 def _transit_job(point: dict, resolution: str) -> Job:
-    from .experiments.transit import transit_inputs
+    from .experiments.transit import transit_inputs, transit_settings
     from .solver import Resolution
 
     groups = transit_groups(point)  # validates
     res = Resolution.named(resolution)
+    settings = transit_settings(res.as_dict(), _objective_rate(point))
     probe = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
-                      status="failed", reason="probe", oracle_version=__version__, settings=res.as_dict(),
+                      status="failed", reason="probe", oracle_version=__version__, settings=settings,
                       wall_s=0.0)
     return Job("transit", dict(point), resolution, compute_key(probe))
 
@@ -205,16 +215,18 @@ def run_job(job: Job) -> RunRecord:
     _check_experiment(job.experiment)
     if job.experiment == "indent":
         return _run_indent_job(job)
-    from .experiments.transit import run_transit, transit_inputs, transit_record
+    from .experiments.transit import run_transit, transit_inputs, transit_record, transit_settings
     from .solver import Resolution
 
     groups = transit_groups(job.point)
+    rate = _objective_rate(job.point)
     try:
-        rec = transit_record(run_transit(groups, job.resolution))
+        rec = transit_record(run_transit(groups, job.resolution, objective_rate=rate))
     except Exception as exc:  # never drop a run: record why it failed
         rec = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
                         status="failed", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                        oracle_version=__version__, settings=Resolution.named(job.resolution).as_dict(),
+                        oracle_version=__version__,
+                        settings=transit_settings(Resolution.named(job.resolution).as_dict(), rate),
                         wall_s=time.perf_counter() - t0)
     return rec
 

@@ -66,17 +66,18 @@ class Effects:
 
 
 def components(mu: float, G: float, gamma: float, effects: Effects | None, stress_ref: float, length_ref: float,
-               area0: float):
+               area0: float, objective_rate: str = "upper"):
     """(material, tension, film) in the solver's scaled units: stresses / stress_ref,
     lengths / length_ref, times / (mu / stress_ref). ``area0``: the resting surface area
-    in scaled units (4π for a sphere of radius length_ref)."""
+    in scaled units (4π for a sphere of radius length_ref). ``objective_rate``: the
+    Maxwell law's finite-strain form (:class:`oracle.materials.Maxwell`)."""
     e = effects or Effects()
     time_ref = mu / stress_ref
     G_s = G / stress_ref if math.isfinite(G) else math.inf
     if e.shear_b > 0.0:
-        material = ShearThinning(1.0, G_s, e.shear_b, e.shear_rate_ref * time_ref)
+        material = ShearThinning(1.0, G_s, e.shear_b, e.shear_rate_ref * time_ref, rate=objective_rate)
     else:
-        material = Newtonian(1.0) if math.isinf(G_s) else Maxwell(1.0, G_s)
+        material = Newtonian(1.0) if math.isinf(G_s) else Maxwell(1.0, G_s, objective_rate)
     g_s = gamma / (stress_ref * length_ref)
     tension = DilationTension(g_s, e.dilation_K, area0) if e.dilation_K > 0.0 else ConstantTension(g_s)
     film = e.film * length_ref / mu

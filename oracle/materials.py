@@ -70,10 +70,54 @@ def step_deformation(grad: np.ndarray, dt: float) -> np.ndarray:
     return F
 
 
+def step_rotation(grad: np.ndarray, dt: float) -> np.ndarray:
+    """Rotation of one step from the spin W = skew(∇u), in the layout of
+    :func:`step_deformation`: the Hughes–Winget midpoint rotation
+    R = (I − dt W/2)⁻¹ (I + dt W/2), exactly orthogonal, R = I + dt W + O(dt²). In the
+    meridian plane W has the single component w = (∂z u_r − ∂r u_z)/2; the hoop direction
+    does not rotate."""
+    g = np.asarray(grad, dtype=float)
+    s = 0.25 * dt * (g[..., 1] - g[..., 2])  # dt w / 2
+    den = 1.0 + s * s
+    R = np.empty(g.shape)
+    R[..., 0] = (1.0 - s * s) / den
+    R[..., 1] = 2.0 * s / den
+    R[..., 2] = -2.0 * s / den
+    R[..., 3] = R[..., 0]
+    R[..., 4] = 1.0
+    return R
+
+
+RATES = ("upper", "corotational")
+
+
+def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = "upper") -> np.ndarray:
+    """The old stress carried through one step by the objective rate of the law:
+    ``upper`` (upper-convected, τ^∇): F τ Fᵀ with F = I + dt ∇u; ``corotational``
+    (Jaumann, τ°): R τ Rᵀ with the step's rotation (:func:`step_rotation`)."""
+    if rate == "upper":
+        return push_forward(tau, step_deformation(grad, dt))
+    if rate == "corotational":
+        return push_forward(tau, step_rotation(grad, dt))
+    raise ValueError(f"objective rate must be one of {RATES}, got {rate!r}")
+
+
 @dataclass(frozen=True)
 class Maxwell:
-    """Incompressible upper-convected Maxwell body: τ + λ τ^∇ = 2 μ D, λ = μ / G (paper
-    Eq. 4 with an objective rate; PHYSICS.md §1).
+    """Incompressible Maxwell body: τ + λ τ^□ = 2 μ D, λ = μ / G (paper Eq. 4 with an
+    objective rate τ^□; PHYSICS.md §1). ``rate`` chooses it:
+
+    - ``"upper"`` (default; every shipped store): upper-convected, τ^∇ = τ̇ − Lτ − τLᵀ.
+      Its elastic limit is exactly neo-Hookean, τ = G (B − I). In steady extension at
+      rate ε̇ it hardens, η_E = 3μ / ((1 − 2λε̇)(1 + λε̇)), without bound as λε̇ → 1/2.
+    - ``"corotational"``: Jaumann, τ° = τ̇ − Wτ + τW. This is the incremental form of the
+      paper's updated-Lagrangian Hencky formulation (ADINA): the stress is carried by the
+      material's rotation only, the elastic strain is the integrated stretching (a
+      logarithmic strain for coaxial histories) and the flow is D_v = τ'/(2μ), so steady
+      extension is Newtonian, η_E = 3μ, at every rate. In simple shear it thins,
+      η = μ / (1 + (λγ̇)²). docs/oracle.md compares the two.
+
+    The two rates agree to first order in the elastic strain, and exactly as G → ∞.
 
     Time discretisation (backward Euler on the convected derivative): over a step of
     length dt with deformation gradient F,
@@ -85,13 +129,24 @@ class Maxwell:
     μ → ∞ at fixed G gives μ_eff = G dt, β = 1, i.e. τ_{n+1} = F τ_n Fᵀ + 2 G dt D, the
     incremental form of τ = G (B − I) (neo-Hookean; B the left Cauchy–Green tensor).
     F is that of the step just taken (explicit in the convected part); the first-order
-    error this adds vanishes with dt like the backward-Euler error itself.
+    error this adds vanishes with dt like the backward-Euler error itself. With the
+    corotational rate F τ_n Fᵀ becomes R τ_n Rᵀ (the step's rotation) and the elastic limit
+    is τ_{n+1} = R τ_n Rᵀ + 2 G dt D (hypoelastic).
     """
 
     mu: float
     G: float
+    rate: str = "upper"
 
     has_history = True
+
+    def __post_init__(self):
+        if self.rate not in RATES:
+            raise ValueError(f"objective rate must be one of {RATES}, got {self.rate!r}")
+
+    def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
+        """The old stress carried through a step of velocity gradient ``grad``."""
+        return convect_stress(tau, grad, dt, self.rate)
 
     @property
     def relaxation_time(self) -> float:
@@ -124,14 +179,15 @@ class Maxwell:
 
     def scaled(self, stress_ref: float, time_ref: float) -> "Maxwell":
         """Scaled units: stresses / stress_ref, times / time_ref (μ / (stress_ref time_ref))."""
-        return Maxwell(self.mu / (stress_ref * time_ref), self.G / stress_ref)
+        return Maxwell(self.mu / (stress_ref * time_ref), self.G / stress_ref, self.rate)
 
 
 def integrate_homogeneous(law: Maxwell, grad_of_t, t_end: float, dt: float, tau0=None):
     """Stress history of a material point under a prescribed homogeneous velocity
     gradient ``grad_of_t(t)`` (5,), with the same update as the FE solver: at each step
-    the old stress is pushed forward by the step's F = I + dt ∇u and combined by
-    :meth:`Maxwell.stress`. Returns (t (n+1,), tau (n+1, 4))."""
+    the old stress is carried through the step (:meth:`Maxwell.convect`: F τ Fᵀ with
+    F = I + dt ∇u, or R τ Rᵀ) and combined by :meth:`Maxwell.stress`.
+    Returns (t (n+1,), tau (n+1, 4))."""
     n = int(round(t_end / dt))
     t = np.linspace(0.0, n * dt, n + 1)
     tau = np.zeros((n + 1, 4))
@@ -139,25 +195,66 @@ def integrate_homogeneous(law: Maxwell, grad_of_t, t_end: float, dt: float, tau0
         tau[0] = tau0
     for k in range(n):
         g = np.asarray(grad_of_t(t[k] + dt), dtype=float)  # backward Euler: end-of-step rate
-        F = step_deformation(g, dt)
-        tau[k + 1] = law.stress(g, push_forward(tau[k], F), dt)
+        tau[k + 1] = law.stress(g, law.convect(tau[k], g, dt), dt)
     return t, tau
 
 
 def uniaxial_extension_closed_form(law: Maxwell, rate: float, t: np.ndarray, tau0=None) -> np.ndarray:
-    """Exact UCM stress under constant uniaxial extension along z at ``rate`` (velocity
-    gradient diag(-rate/2, rate, -rate/2) in (rr, zz, θθ)), from ``tau0`` (diagonal):
-    each diagonal component obeys dτ/dt = 2 L τ + (2 μ L − τ)/λ, so
+    """Exact stress under constant uniaxial extension along z at ``rate`` (velocity
+    gradient diag(-rate/2, rate, -rate/2) in (rr, zz, θθ)), from ``tau0`` (diagonal).
+    Upper-convected: each diagonal component obeys dτ/dt = 2 L τ + (2 μ L − τ)/λ, so
 
-        τ(t) = τ∞ + (τ(0) − τ∞) exp(−(1/λ − 2L) t),   τ∞ = 2 μ L / (1 − 2 λ L)."""
+        τ(t) = τ∞ + (τ(0) − τ∞) exp(−(1/λ − 2L) t),   τ∞ = 2 μ L / (1 − 2 λ L).
+
+    Corotational: W = 0 in extension, so the same with the 2L terms dropped (the linear
+    Maxwell response, τ∞ = 2 μ L)."""
     lam, mu = law.relaxation_time, law.mu
+    corot = getattr(law, "rate", "upper") == "corotational"
     L = {0: -0.5 * rate, 1: rate, 3: -0.5 * rate}
     out = np.zeros((len(t), 4))
     tau0 = np.zeros(4) if tau0 is None else np.asarray(tau0, dtype=float)
     for k, Lk in L.items():
-        k_rate = 1.0 / lam - 2.0 * Lk
-        inf = 2.0 * mu * Lk / (1.0 - 2.0 * lam * Lk)
+        conv = 0.0 if corot else Lk
+        k_rate = 1.0 / lam - 2.0 * conv
+        inf = 2.0 * mu * Lk / (1.0 - 2.0 * lam * conv)
         out[:, k] = inf + (tau0[k] - inf) * np.exp(-k_rate * t)
+    return out
+
+
+def _tensor3(tau: np.ndarray) -> np.ndarray:
+    trr, tzz, trz, ttt = tau
+    return np.array([[trr, trz, 0.0], [trz, tzz, 0.0], [0.0, 0.0, ttt]])
+
+
+def homogeneous_closed_form(law: Maxwell, grad, t: np.ndarray, tau0=None) -> np.ndarray:
+    """Exact stress of the continuous Maxwell law (either objective rate) under a constant
+    homogeneous velocity gradient ``grad`` (5,), from ``tau0`` (4,). The law is linear in
+    τ with constant coefficients, τ̇ = A(τ) + 2GD, so τ(t) follows from one matrix
+    exponential of the 9 × 9 operator (upper: A τ = Lτ + τLᵀ − τ/λ; corotational:
+    A τ = Wτ − τW − τ/λ). Returns (len(t), 4) as (rr, zz, rz, θθ)."""
+    from scipy.linalg import expm
+
+    g = np.asarray(grad, dtype=float)
+    L = np.array([[g[0], g[1], 0.0], [g[2], g[3], 0.0], [0.0, 0.0, g[4]]])
+    D = 0.5 * (L + L.T)
+    W = 0.5 * (L - L.T)
+    lam = law.relaxation_time
+    M = L if law.rate == "upper" else W
+    A = np.zeros((9, 9))
+    for j in range(9):
+        E = np.zeros(9)
+        E[j] = 1.0
+        X = E.reshape(3, 3)
+        A[:, j] = (M @ X + X @ M.T - X / lam).ravel()
+    b = (2.0 * law.G * D).ravel()
+    aug = np.zeros((10, 10))
+    aug[:9, :9] = A
+    aug[:9, 9] = b
+    x0 = np.append(_tensor3(np.zeros(4) if tau0 is None else np.asarray(tau0, dtype=float)).ravel(), 1.0)
+    out = np.zeros((len(t), 4))
+    for i, ti in enumerate(np.asarray(t, dtype=float)):
+        X = (expm(aug * ti) @ x0)[:9].reshape(3, 3)
+        out[i] = (X[0, 0], X[1, 1], X[0, 1], X[2, 2])
     return out
 
 
@@ -202,11 +299,17 @@ class ShearThinning:
     b: float
     rate_ref: float
     rate_floor: float | None = None
+    rate: str = "upper"  # objective rate, as :class:`Maxwell`
 
     has_history = True
     rate_dependent = True
 
+    def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
+        return convect_stress(tau, grad, dt, self.rate)
+
     def __post_init__(self):
+        if self.rate not in RATES:
+            raise ValueError(f"objective rate must be one of {RATES}, got {self.rate!r}")
         if not (0.0 <= self.b < 1.0):
             raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
         if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
@@ -238,7 +341,7 @@ class ShearThinning:
     def scaled(self, stress_ref: float, time_ref: float) -> "ShearThinning":
         floor = None if self.rate_floor is None else self.rate_floor * time_ref
         return ShearThinning(self.mu / (stress_ref * time_ref), self.G / stress_ref, self.b,
-                             self.rate_ref * time_ref, floor)
+                             self.rate_ref * time_ref, floor, self.rate)
 
 
 def integrate_homogeneous_rate_law(law: ShearThinning, grad_of_t, t_end: float, dt: float):
@@ -250,7 +353,7 @@ def integrate_homogeneous_rate_law(law: ShearThinning, grad_of_t, t_end: float, 
     for k in range(n):
         g = np.asarray(grad_of_t(t[k] + dt), dtype=float)
         mu_eff, beta = law.coefficients(dt, g)
-        tau[k + 1] = 2.0 * mu_eff * rate_of_deformation(g) + beta * push_forward(tau[k], step_deformation(g, dt))
+        tau[k + 1] = 2.0 * mu_eff * rate_of_deformation(g) + beta * law.convect(tau[k], g, dt)
     return t, tau
 
 

@@ -42,7 +42,7 @@ from scipy.optimize import nnls
 from skfem import BilinearForm
 
 from .fem import LinearSolveError, TaylorHood, reference
-from .materials import push_forward, rate_of_deformation, step_deformation
+from .materials import rate_of_deformation
 from .geometry import RigidBody
 from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds, spline_mids
 
@@ -401,7 +401,7 @@ class CellSolver:
         if history and state.tau is not None:
             # the old stress convected by the step: F predicted from the last velocity gradient
             if self.res.convect == "lagged" and state.grad is not None:
-                tau_hat = push_forward(state.tau, step_deformation(state.grad, dt))
+                tau_hat = self.material.convect(state.tau, state.grad, dt)
             else:
                 tau_hat = state.tau
         mu_eff = None
@@ -514,7 +514,7 @@ class CellSolver:
                 tau_hat = np.zeros(grad.shape[:-1] + (4,))
             elif self.res.convect == "post":
                 # convect with the step's own deformation, after the solve
-                tau_hat = push_forward(state.tau, step_deformation(grad, dt))
+                tau_hat = self.material.convect(state.tau, grad, dt)
             if coef is None:
                 tau_new = self.material.stress(grad, tau_hat, dt)
             else:

@@ -180,7 +180,8 @@ def record_run(kind: str, **kw):
         prm = kw["params"]
         body = Constriction(prm.R_min, prm.a, prm.R_capillary).scaled(prm.R_cell)
         rec = FrameRecorder(prm.R_cell, prm.delta_P, prm.mu / prm.delta_P, [body], every)
-        res = run_transit(prm, resolution=kw.get("resolution", "default"), on_step=rec)
+        res = run_transit(prm, resolution=kw.get("resolution", "default"), on_step=rec,
+                          objective_rate=kw.get("objective_rate", "upper"))
     elif kind == "indent":
         from .experiments.indent import run_indent
         from .geometry import FlatPunch, Plane
@@ -191,7 +192,8 @@ def record_run(kind: str, **kw):
                           switch_times=(pr.t_turn,)).scaled(pr.R_cell, tau)
         floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
         rec = FrameRecorder(pr.R_cell, pr.G, tau, [punch, floor], every)
-        res = run_indent(pr, resolution=kw.get("resolution", "default"), on_step=rec)
+        res = run_indent(pr, resolution=kw.get("resolution", "default"), on_step=rec,
+                         objective_rate=kw.get("objective_rate", "upper"))
     else:
         raise ValueError(f"unknown experiment {kind!r}")
     return res, rec.frames

@@ -75,3 +75,93 @@ def test_newtonian_limit_is_exact():
     F = step_deformation(g, 0.1)
     tau = newt.stress(g, push_forward(np.array([5.0, 1.0, 2.0, 3.0]), F), 0.1)
     np.testing.assert_allclose(tau, 2 * 30.8 * np.array([0.3, -0.5, -0.05, 0.2]))
+
+
+# --------------------------------------------------------------------------- objective rates
+# The corotational (Jaumann) law is the incremental form of the paper's updated-Lagrangian
+# Hencky formulation; the upper-convected one is the default of every shipped store.
+
+COROT = Maxwell(mu=30.8, G=185.0, rate="corotational")
+
+
+def shear(rate):
+    """Simple shear in the meridian plane: u_r = rate z."""
+    return np.array([0.0, rate, 0.0, 0.0, 0.0])
+
+
+def test_default_rate_is_upper_convected_and_bad_rates_are_refused():
+    assert LAW.rate == "upper" and LAW == Maxwell(30.8, 185.0, "upper")
+    with pytest.raises(ValueError, match="objective rate"):
+        Maxwell(30.8, 185.0, "lower")
+
+
+@pytest.mark.parametrize("law", [LAW, COROT], ids=["upper", "corotational"])
+def test_simple_shear_matches_the_exact_solution(law):
+    """Start-up of simple shear at λγ̇ = 3 (far from linear), the FE update at dt = λ/1000
+    against the matrix exponential of the continuous law, within 1 %."""
+    from oracle.materials import homogeneous_closed_form
+
+    lam = law.relaxation_time
+    k = 3.0 / lam
+    t, tau = integrate_homogeneous(law, lambda t: shear(k), 4 * lam, lam / 1000)
+    exact = homogeneous_closed_form(law, shear(k), t[::400])
+    assert np.abs(tau[::400] - exact).max() <= 0.01 * np.abs(exact).max()
+
+
+def test_corotational_steady_shear_thins_and_upper_convected_does_not():
+    """Steady shear stress: corotational μγ̇/(1 + (λγ̇)²), upper-convected μγ̇ (closed forms)."""
+    from oracle.materials import homogeneous_closed_form
+
+    lam = COROT.relaxation_time
+    k = 2.0 / lam
+    t = np.array([40 * lam])
+    assert homogeneous_closed_form(COROT, shear(k), t)[0, 2] == pytest.approx(30.8 * k / 5.0, rel=1e-6)
+    assert homogeneous_closed_form(LAW, shear(k), t)[0, 2] == pytest.approx(30.8 * k, rel=1e-6)
+    t2, tau = integrate_homogeneous(COROT, lambda t: shear(k), 40 * lam, lam / 1000)
+    assert tau[-1, 2] == pytest.approx(30.8 * k / 5.0, rel=0.01)
+
+
+def test_extension_hardens_only_upper_convected():
+    """Constant extension at λε̇ = 0.4: the corotational law is linear Maxwell (no spin in
+    extension), τ_zz → 2με̇; the upper-convected stress heads for 2με̇/(1 − 2λε̇) = 5× that.
+    Both FE updates follow their closed forms within 1 %."""
+    lam = LAW.relaxation_time
+    rate = 0.4 / lam
+    for law in (LAW, COROT):
+        t, tau = integrate_homogeneous(law, lambda t: ext(rate), 3 * lam, lam / 1000)
+        exact = uniaxial_extension_closed_form(law, rate, t)
+        assert np.abs(tau - exact).max() <= 0.01 * np.abs(exact).max()
+    corot = uniaxial_extension_closed_form(COROT, rate, np.array([200 * lam]))[0, 1]
+    upper = uniaxial_extension_closed_form(LAW, rate, np.array([200 * lam]))[0, 1]
+    assert corot == pytest.approx(2 * 30.8 * rate, rel=1e-6)
+    assert upper == pytest.approx(2 * 30.8 * rate / (1 - 0.8), rel=1e-6)
+
+
+def test_corotational_elastic_limit_is_hencky_in_extension():
+    """μ → ∞: the corotational law integrates the stretching, so in extension to stretch s
+    N1 = 3 G ln s (Hencky), where the upper-convected one gives G (s² − 1/s)."""
+    el = Maxwell(math.inf, 185.0, "corotational")
+    t, tau = integrate_homogeneous(el, lambda t: ext(1.0), math.log(1.8), 1e-4)
+    assert tau[-1, 1] - tau[-1, 0] == pytest.approx(3 * 185.0 * t[-1], rel=1e-9)  # ln s = ε̇ t
+
+
+def test_rates_agree_in_the_newtonian_limit_and_in_rotation():
+    """G → ∞ forgets the old stress under both rates; a rigid rotation rotates the stress
+    under both (an objective rate does not create stress from spin)."""
+    g = np.array([0.3, 0.1, -0.2, -0.5, 0.2])
+    old = np.array([5.0, 1.0, 2.0, 3.0])
+    for rate in ("upper", "corotational"):
+        newt = Maxwell(30.8, math.inf, rate)
+        np.testing.assert_allclose(newt.stress(g, newt.convect(old, g, 0.1), 0.1),
+                                   2 * 30.8 * np.array([0.3, -0.5, -0.05, 0.2]))
+    spin = np.array([0.0, 0.5, -0.5, 0.0, 0.0])  # rigid rotation, D = 0
+    from oracle.materials import step_rotation
+
+    R = step_rotation(spin, 0.01)
+    M = np.array([[R[0], R[1]], [R[2], R[3]]])
+    np.testing.assert_allclose(M @ M.T, np.eye(2), atol=1e-15)
+    rotated = COROT.convect(old, spin, 0.01)
+    # the invariants of the meridian block and the hoop stress are kept
+    assert rotated[0] + rotated[1] == pytest.approx(old[0] + old[1])
+    assert rotated[0] * rotated[1] - rotated[2] ** 2 == pytest.approx(old[0] * old[1] - old[2] ** 2)
+    assert rotated[3] == old[3]

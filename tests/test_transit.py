@@ -141,3 +141,21 @@ def test_wall_clock_budget_fails_the_run_with_its_reason(monkeypatch):
     r = run_transit(TransitGroups(REF["R"], REF["a"], REF["g"]), "coarse")
     assert r.status == "failed" and "wall-clock budget" in r.reason
 
+
+
+def test_corotational_cell_is_faster_and_follows_eq21():
+    """G* = 8, R* = 0.6875, a* = 44.2 (the largest Eq. 21 misfit of the upper-convected law):
+    the corotational law (the paper's Hencky formulation) does not harden in extension, so
+    the cell passes faster than the upper-convected one and within ±20 % of Eq. 21, which
+    was fitted to the paper's runs; measured at default 1.02 vs 1.34 (transit_maxwell*.md)."""
+    from surrogate.baseline import eq21
+
+    g = TransitGroups(0.6875, 44.2, 0.28, G_star=8.0)
+    co = run_transit(g, "coarse", objective_rate="corotational", keep_histories=False)
+    up = run_transit(g, "coarse", keep_histories=False)
+    assert co.status == up.status == "passed"
+    assert co.objective_rate == "corotational" and up.objective_rate == "upper"
+    assert co.T_star < 0.9 * up.T_star
+    assert abs(co.T_star / float(eq21(8.0, 0.6875, 44.2)) - 1.0) <= 0.2
+    with pytest.raises(ParameterError, match="objective_rate"):
+        run_transit(g, "coarse", objective_rate="lower")

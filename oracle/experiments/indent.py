@@ -135,10 +135,11 @@ def effective_resolution(protocol: IndentProtocol, resolution: str | Resolution 
 
 
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
-               on_step=None, effects=None) -> IndentResult:
+               on_step=None, effects=None, objective_rate: str = "upper") -> IndentResult:
     """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
     the paper's model (shear-thinning, dilation tension; a film has no wall to act on here
-    except the indenter and the substrate, whose contact it drags)."""
+    except the indenter and the substrate, whose contact it drags). ``objective_rate``:
+    "upper" (default) or "corotational" (:class:`oracle.materials.Maxwell`)."""
     t_wall = time.perf_counter()
     protocol.validate()
     res = effective_resolution(protocol, resolution, steps_per_stroke)
@@ -149,7 +150,7 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
                       speeds=(-protocol.speed, protocol.speed), switch_times=(protocol.t_turn,)).scaled(L, tau)
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
     material, tension, film = components(protocol.mu, protocol.G, protocol.gamma, effects, stress_ref=S,
-                                         length_ref=L, area0=4.0 * math.pi)
+                                         length_ref=L, area0=4.0 * math.pi, objective_rate=objective_rate)
     solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res, film=film)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau

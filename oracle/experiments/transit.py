@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import Constriction
-from ..materials import ConstantTension, Maxwell, Newtonian
+from ..materials import RATES, ConstantTension, Maxwell, Newtonian
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, simulate
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
@@ -57,11 +57,13 @@ class TransitResult:
     histories: dict = field(default_factory=dict)  # SI: t [s], z_rear [m], ...
     fold_repairs: int = 0  # surface folds cut out (see oracle.mesh.repair_folds)
     oracle_version: str = __version__
+    objective_rate: str = "upper"  # the Maxwell law's finite-strain form
 
     def summary(self) -> dict:
         g = self.groups
         return dict(
             experiment="transit",
+            objective_rate=self.objective_rate,
             R_star=g.R_star,
             a_star=g.a_star,
             gamma_star=g.gamma_star,
@@ -156,8 +158,12 @@ def run_transit(
     boost_onset: float = 4.0,
     load_ramp: float = 0.0,
     snap_speed: float = 1.0e3,
+    objective_rate: str = "upper",
 ) -> TransitResult:
     """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups.
+    ``objective_rate``: the Maxwell law's finite-strain form, "upper" (default, every
+    shipped store) or "corotational" (the paper's updated-Lagrangian Hencky;
+    :class:`oracle.materials.Maxwell`).
     ``load_ramp`` (in T* units, default 0 = the paper's sudden load at first contact)
     raises ΔP linearly from 0; it matters for soft Maxwell cells (G* ≲ 4), which pass at
     once under a sudden full load (docs/validation/transit_maxwell.md).
@@ -174,6 +180,8 @@ def run_transit(
         params = transit_to_si(params)
     groups = si_to_transit(params)  # validates the ranges
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
+    if objective_rate not in RATES:
+        raise ParameterError(f"objective_rate must be one of {RATES}, got {objective_rate!r}")
     L = params.R_cell
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
     body = Constriction(params.R_min, params.a, params.R_capillary).scaled(L)
@@ -182,7 +190,7 @@ def run_transit(
         raise ParameterError(f"load_ramp must be a non-negative finite number, got {load_ramp!r}")
     load = TransitPressure(1.0, body, touch_tol=1e-9, ramp=load_ramp)
     # scaled units: stress ΔP, time μ/ΔP, so μ = 1 and G = G* (Newtonian: G* = inf)
-    material = Newtonian(1.0) if math.isinf(params.G) else Maxwell(1.0, params.G / S)
+    material = Newtonian(1.0) if math.isinf(params.G) else Maxwell(1.0, params.G / S, objective_rate)
     solver = CellSolver(material, tension, bodies=[body], load=load, resolution=res)
     z0 = body.first_contact_centre(1.0)
     state = solver.initial_state(sphere_curve(64, 1.0, z0))
@@ -242,7 +250,7 @@ def run_transit(
     try:
         state, log, decision, last = simulate(solver, state, decide, dt0=dt0, on_step=on_step, cfl_factor=cfl_factor)
     except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
-        return _failed(params, groups, res, t_wall, f"{type(exc).__name__}: {exc}")
+        return _failed(params, groups, res, t_wall, f"{type(exc).__name__}: {exc}", objective_rate)
     h = log.arrays()
     if decision.status == "failed" and len(h["t"]) > 1 and h["max_speed"][-1] > snap_speed:
         decision = Decision(
@@ -289,10 +297,11 @@ def run_transit(
         resolution=res.as_dict(),
         histories=hist,
         fold_repairs=solver.n_fold_repairs,
+        objective_rate=objective_rate,
     )
 
 
-def _failed(params, groups, res, t_wall, reason):
+def _failed(params, groups, res, t_wall, reason, objective_rate="upper"):
     return TransitResult(
         status="failed",
         reason=reason,
@@ -304,6 +313,7 @@ def _failed(params, groups, res, t_wall, reason):
         wall_s=time.perf_counter() - t_wall,
         volume_drift=float("nan"),
         resolution=res.as_dict(),
+        objective_rate=objective_rate,
     )
 
 
@@ -332,6 +342,15 @@ def transit_record(result: TransitResult):
         status=result.status,
         reason=result.reason,
         oracle_version=result.oracle_version,
-        settings=dict(result.resolution),
+        settings=transit_settings(result.resolution, result.objective_rate),
         wall_s=float(result.wall_s),
     )
+
+
+def transit_settings(resolution: dict, objective_rate: str = "upper") -> dict:
+    """The store settings of a transit run: the resolution, and the Maxwell law's
+    objective rate when it is not the default (so default runs keep their keys)."""
+    out = dict(resolution)
+    if objective_rate != "upper":
+        out["objective_rate"] = objective_rate
+    return out
