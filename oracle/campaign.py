@@ -158,21 +158,21 @@ class Job:
 
 
 def _objective_rate(point: dict) -> str:
-    from .materials import RATES
+    from .materials import DEFAULT_RATE, RATES
 
-    rate = point.get("objective_rate", "upper")
+    rate = point.get("objective_rate", DEFAULT_RATE)
     if rate not in RATES:
         raise ParameterError(f"objective_rate must be one of {RATES}, got {rate!r}")
     return rate
 
 
 def _transit_job(point: dict, resolution: str) -> Job:
-    from .experiments.transit import transit_inputs, transit_settings
-    from .solver import Resolution
+    from .experiments.transit import transit_inputs
+    from .solver import Resolution, run_settings
 
     groups = transit_groups(point)  # validates
     res = Resolution.named(resolution)
-    settings = transit_settings(res.as_dict(), _objective_rate(point))
+    settings = run_settings(res.as_dict(), _objective_rate(point))
     probe = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
                       status="failed", reason="probe", oracle_version=__version__, settings=settings,
                       wall_s=0.0)
@@ -181,11 +181,12 @@ def _transit_job(point: dict, resolution: str) -> Job:
 
 def _indent_job(point: dict, resolution: str) -> Job:
     from .experiments.indent import effective_resolution, indent_inputs, protocol_from_groups
+    from .solver import run_settings
 
     proto = protocol_from_groups(point["lam_V_over_R"], point["gamma_over_GR"])  # validates
+    settings = run_settings(effective_resolution(proto, resolution).as_dict(), _objective_rate(point))
     probe = RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
-                      status="failed", reason="probe", oracle_version=__version__,
-                      settings=effective_resolution(proto, resolution).as_dict(), wall_s=0.0)
+                      status="failed", reason="probe", oracle_version=__version__, settings=settings, wall_s=0.0)
     return Job("indent", dict(point), resolution, compute_key(probe))
 
 
@@ -197,15 +198,18 @@ def make_job(point: dict, resolution: str, experiment: str = "transit") -> Job:
 def _run_indent_job(job: Job) -> RunRecord:
     from .experiments.indent import (effective_resolution, indent_inputs, indent_record, protocol_from_groups,
                                      run_indent)
+    from .solver import run_settings
 
     t0 = time.perf_counter()
     proto = protocol_from_groups(job.point["lam_V_over_R"], job.point["gamma_over_GR"])
+    rate = _objective_rate(job.point)
     try:
-        return indent_record(run_indent(proto, job.resolution))
+        return indent_record(run_indent(proto, job.resolution, objective_rate=rate))
     except Exception as exc:  # never drop a run: record why it failed
         return RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
                          status="failed", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                         oracle_version=__version__, settings=effective_resolution(proto, job.resolution).as_dict(),
+                         oracle_version=__version__,
+                         settings=run_settings(effective_resolution(proto, job.resolution).as_dict(), rate),
                          wall_s=time.perf_counter() - t0)
 
 
@@ -215,8 +219,8 @@ def run_job(job: Job) -> RunRecord:
     _check_experiment(job.experiment)
     if job.experiment == "indent":
         return _run_indent_job(job)
-    from .experiments.transit import run_transit, transit_inputs, transit_record, transit_settings
-    from .solver import Resolution
+    from .experiments.transit import run_transit, transit_inputs, transit_record
+    from .solver import Resolution, run_settings
 
     groups = transit_groups(job.point)
     rate = _objective_rate(job.point)
@@ -226,7 +230,7 @@ def run_job(job: Job) -> RunRecord:
         rec = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
                         status="failed", reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
                         oracle_version=__version__,
-                        settings=transit_settings(Resolution.named(job.resolution).as_dict(), rate),
+                        settings=run_settings(Resolution.named(job.resolution).as_dict(), rate),
                         wall_s=time.perf_counter() - t0)
     return rec
 

@@ -311,9 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--G-star", type=_float, default=math.inf, help="G / dP (inf = Newtonian, the default)")
     pt.add_argument("--R-capillary", type=_float, default=1.25, help="straight-section radius / R_cell (>= 1)")
     pt.add_argument("--resolution", default="default", help="coarse | default | fine")
-    pt.add_argument("--objective-rate", choices=["upper", "corotational"], default="upper",
-                    help="Maxwell finite-strain law: upper-convected (default, the shipped data) or corotational "
-                         "(the paper's updated-Lagrangian Hencky)")
+    pt.add_argument("--objective-rate", choices=["corotational", "upper"], default="corotational",
+                    help="Maxwell finite-strain law: corotational (default: the paper's updated-Lagrangian "
+                         "Hencky) or upper-convected (the default of oracle <= 0.4)")
     pt.add_argument("--store", help="append the run to this HDF5 sample store")
     pt.add_argument("--vtk", metavar="DIR", help="write the VTU/PVD time series and PNG renders (pyvista) to DIR")
     pt.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -331,9 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--fit-from", type=_float, default=0.0, help="stiffness fit window start (um)")
     pn.add_argument("--fit-to", type=_float, default=None, help="stiffness fit window end (um; default: depth)")
     pn.add_argument("--resolution", default="default", help="coarse | default | fine")
-    pn.add_argument("--objective-rate", choices=["upper", "corotational"], default="upper",
-                    help="Maxwell finite-strain law: upper-convected (default, the shipped data) or corotational "
-                         "(the paper's updated-Lagrangian Hencky)")
+    pn.add_argument("--objective-rate", choices=["corotational", "upper"], default="corotational",
+                    help="Maxwell finite-strain law: corotational (default: the paper's updated-Lagrangian "
+                         "Hencky) or upper-convected (the default of oracle <= 0.4)")
     pn.add_argument("--vtk", metavar="DIR", help="write the VTU/PVD time series and PNG renders (pyvista) to DIR")
     pn.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     pn.set_defaults(func=cmd_indent)

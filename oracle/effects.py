@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from .materials import ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning
+from .materials import DEFAULT_RATE, ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning
 from .units import ParameterError
 
 
@@ -66,7 +66,7 @@ class Effects:
 
 
 def components(mu: float, G: float, gamma: float, effects: Effects | None, stress_ref: float, length_ref: float,
-               area0: float, objective_rate: str = "upper"):
+               area0: float, objective_rate: str = DEFAULT_RATE):
     """(material, tension, film) in the solver's scaled units: stresses / stress_ref,
     lengths / length_ref, times / (mu / stress_ref). ``area0``: the resting surface area
     in scaled units (4π for a sphere of radius length_ref). ``objective_rate``: the

@@ -89,9 +89,11 @@ def step_rotation(grad: np.ndarray, dt: float) -> np.ndarray:
 
 
 RATES = ("upper", "corotational")
+# the oracle's default since 0.5.0: the paper's formulation (stores of oracle <= 0.4 are "upper")
+DEFAULT_RATE = "corotational"
 
 
-def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = "upper") -> np.ndarray:
+def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = DEFAULT_RATE) -> np.ndarray:
     """The old stress carried through one step by the objective rate of the law:
     ``upper`` (upper-convected, τ^∇): F τ Fᵀ with F = I + dt ∇u; ``corotational``
     (Jaumann, τ°): R τ Rᵀ with the step's rotation (:func:`step_rotation`)."""
@@ -107,10 +109,11 @@ class Maxwell:
     """Incompressible Maxwell body: τ + λ τ^□ = 2 μ D, λ = μ / G (paper Eq. 4 with an
     objective rate τ^□; PHYSICS.md §1). ``rate`` chooses it:
 
-    - ``"upper"`` (default; every shipped store): upper-convected, τ^∇ = τ̇ − Lτ − τLᵀ.
+    - ``"upper"``: upper-convected, τ^∇ = τ̇ − Lτ − τLᵀ (the default of oracle ≤ 0.4).
       Its elastic limit is exactly neo-Hookean, τ = G (B − I). In steady extension at
       rate ε̇ it hardens, η_E = 3μ / ((1 − 2λε̇)(1 + λε̇)), without bound as λε̇ → 1/2.
-    - ``"corotational"``: Jaumann, τ° = τ̇ − Wτ + τW. This is the incremental form of the
+    - ``"corotational"`` (default since 0.5.0, ``DEFAULT_RATE``): Jaumann, τ° = τ̇ − Wτ + τW.
+      This is the incremental form of the
       paper's updated-Lagrangian Hencky formulation (ADINA): the stress is carried by the
       material's rotation only, the elastic strain is the integrated stretching (a
       logarithmic strain for coaxial histories) and the flow is D_v = τ'/(2μ), so steady
@@ -136,7 +139,7 @@ class Maxwell:
 
     mu: float
     G: float
-    rate: str = "upper"
+    rate: str = DEFAULT_RATE
 
     has_history = True
 
@@ -284,7 +287,7 @@ class ShearThinning:
 
         μ(γ̇) = μ (γ̇_s / rate_ref)^(−b),   γ̇_s = √(γ̇² + rate_floor²),   λ(γ̇) = μ(γ̇) / G,
 
-    i.e. the paper's Maxwell body (UCM, :class:`Maxwell`) whose viscosity follows the
+    i.e. the paper's Maxwell body (:class:`Maxwell`, either objective rate) whose viscosity follows the
     local equivalent shear rate γ̇ = √(2 D:D). ``b = 0`` is exactly :class:`Maxwell`
     (and :class:`Newtonian` with G = ∞); ``rate_floor`` (default 1e-3 rate_ref) keeps the
     viscosity finite where the fluid is at rest (at most μ (rate_ref/rate_floor)^b).
@@ -299,7 +302,7 @@ class ShearThinning:
     b: float
     rate_ref: float
     rate_floor: float | None = None
-    rate: str = "upper"  # objective rate, as :class:`Maxwell`
+    rate: str = DEFAULT_RATE  # objective rate, as :class:`Maxwell`
 
     has_history = True
     rate_dependent = True

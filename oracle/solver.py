@@ -117,6 +117,12 @@ class Resolution:
         return dict(self.__dict__)
 
 
+def run_settings(resolution: dict, objective_rate: str) -> dict:
+    """The store settings of a run: its resolution and the Maxwell law's objective rate
+    (a record of oracle <= 0.4 has no ``objective_rate``: it was upper-convected)."""
+    return dict(resolution, objective_rate=objective_rate)
+
+
 class PressureLoad(Protocol):
     def __call__(self, x: np.ndarray, info: "StepInfo") -> np.ndarray:
         """External pressure at free-surface quadrature points x (2, n_edges, q)."""

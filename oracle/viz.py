@@ -171,7 +171,10 @@ def record_run(kind: str, **kw):
     """Run a transit or an indentation with a recorder attached; returns (result, frames).
 
     kind "transit": ``params`` (:class:`oracle.units.TransitParams`), ``resolution``;
-    kind "indent": ``protocol`` (:class:`oracle.experiments.indent.IndentProtocol`), ``resolution``."""
+    kind "indent": ``protocol`` (:class:`oracle.experiments.indent.IndentProtocol`), ``resolution``;
+    either: ``objective_rate`` (the Maxwell law's finite-strain form)."""
+    from .materials import DEFAULT_RATE
+
     every = kw.pop("every", 5)
     if kind == "transit":
         from .experiments.transit import run_transit
@@ -181,7 +184,7 @@ def record_run(kind: str, **kw):
         body = Constriction(prm.R_min, prm.a, prm.R_capillary).scaled(prm.R_cell)
         rec = FrameRecorder(prm.R_cell, prm.delta_P, prm.mu / prm.delta_P, [body], every)
         res = run_transit(prm, resolution=kw.get("resolution", "default"), on_step=rec,
-                          objective_rate=kw.get("objective_rate", "upper"))
+                          objective_rate=kw.get("objective_rate", DEFAULT_RATE))
     elif kind == "indent":
         from .experiments.indent import run_indent
         from .geometry import FlatPunch, Plane
@@ -193,7 +196,7 @@ def record_run(kind: str, **kw):
         floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
         rec = FrameRecorder(pr.R_cell, pr.G, tau, [punch, floor], every)
         res = run_indent(pr, resolution=kw.get("resolution", "default"), on_step=rec,
-                         objective_rate=kw.get("objective_rate", "upper"))
+                         objective_rate=kw.get("objective_rate", DEFAULT_RATE))
     else:
         raise ValueError(f"unknown experiment {kind!r}")
     return res, rec.frames

@@ -213,14 +213,17 @@ def test_store_provenance_round_trip(tmp_path):
     assert main(["store", "info", str(store), "--json"]) == 0
 
 
-def test_objective_rate_is_part_of_the_key_only_when_not_default():
-    """A corotational run gets its own key (and the rate in its settings); the default
-    upper-convected runs keep the keys they always had; a bad rate is a bad design point."""
+def test_objective_rate_is_part_of_the_key():
+    """The rate is in every run's settings and key: an upper-convected run of the same
+    point is another run; leaving it out means the default (corotational); a bad rate is a
+    bad design point."""
     from oracle.campaign import make_job
 
     p = dict(R_star=0.7, a_star=5.0, gamma_star=0.3, inv_G_star=0.1)
     base = make_job(p, "coarse")
-    assert make_job(dict(p, objective_rate="upper"), "coarse").key == base.key
-    assert make_job(dict(p, objective_rate="corotational"), "coarse").key != base.key
+    assert make_job(dict(p, objective_rate="corotational"), "coarse").key == base.key
+    assert make_job(dict(p, objective_rate="upper"), "coarse").key != base.key
+    q = dict(lam_V_over_R=0.2, gamma_over_GR=0.01)
+    assert make_job(dict(q, objective_rate="upper"), "coarse", "indent").key != make_job(q, "coarse", "indent").key
     with pytest.raises(CampaignError, match="objective_rate"):
         run_campaign([dict(p, objective_rate="lower")], "/nonexistent/never.h5", resolution="coarse")

@@ -1,5 +1,5 @@
-"""The Maxwell law against closed forms of the upper-convected Maxwell model, and its
-Newtonian and elastic limits."""
+"""The Maxwell law against closed forms of the upper-convected and corotational Maxwell
+models, and their Newtonian and elastic limits."""
 
 import math
 
@@ -9,7 +9,7 @@ import pytest
 from oracle.materials import (Maxwell, integrate_homogeneous, push_forward, step_deformation,
                               uniaxial_extension_closed_form)
 
-LAW = Maxwell(mu=30.8, G=185.0)
+LAW = Maxwell(mu=30.8, G=185.0, rate="upper")
 
 
 def ext(rate):
@@ -62,7 +62,7 @@ def test_relaxation_after_a_step():
 
 
 def test_elastic_limit_is_neo_hookean():
-    el = Maxwell(math.inf, 185.0)
+    el = Maxwell(math.inf, 185.0, "upper")
     rate = 1.0
     t, tau = integrate_homogeneous(el, lambda t: ext(rate), math.log(1.8), 1e-4)
     s = math.exp(rate * t[-1])
@@ -89,8 +89,11 @@ def shear(rate):
     return np.array([0.0, rate, 0.0, 0.0, 0.0])
 
 
-def test_default_rate_is_upper_convected_and_bad_rates_are_refused():
-    assert LAW.rate == "upper" and LAW == Maxwell(30.8, 185.0, "upper")
+def test_default_rate_is_corotational_and_bad_rates_are_refused():
+    """Since 0.5.0 the default is the paper's formulation; stores of oracle <= 0.4 are upper."""
+    from oracle.materials import DEFAULT_RATE
+
+    assert DEFAULT_RATE == "corotational" and Maxwell(30.8, 185.0).rate == "corotational"
     with pytest.raises(ValueError, match="objective rate"):
         Maxwell(30.8, 185.0, "lower")
 

@@ -125,11 +125,14 @@ def test_soft_cell_snaps_through_under_a_sudden_load_and_not_under_a_ramp():
     ramped = run_transit(g, "coarse", load_ramp=2.0)
     assert ramped.status == "passed", ramped.reason
     assert 0.5 < ramped.T_star < 2.0
-    # under the sudden full load it moves at 1e3-1e7 ΔP R/μ and passes in T* < 1e-3; at
-    # coarse resolution the step collapses in that motion, which the snap rule reports
+    # under the sudden full load it moves at 1e3-1e7 ΔP R/μ and passes in T* < 1e-3; with
+    # the upper-convected law at coarse resolution the step collapses in that motion, which
+    # the snap rule reports (the corotational cell gets through the throat)
     sudden = run_transit(g, "coarse")
     assert sudden.status == "passed" and sudden.T_star < 1e-3
-    assert sudden.reason.startswith("elastic snap-through")
+    upper = run_transit(g, "coarse", objective_rate="upper")
+    assert upper.status == "passed" and upper.T_star < 1e-3
+    assert upper.reason.startswith("elastic snap-through")
     with pytest.raises(ParameterError):
         run_transit(g, "coarse", load_ramp=-1.0)
 
@@ -151,8 +154,8 @@ def test_corotational_cell_is_faster_and_follows_eq21():
     from surrogate.baseline import eq21
 
     g = TransitGroups(0.6875, 44.2, 0.28, G_star=8.0)
-    co = run_transit(g, "coarse", objective_rate="corotational", keep_histories=False)
-    up = run_transit(g, "coarse", keep_histories=False)
+    co = run_transit(g, "coarse", keep_histories=False)  # the default since 0.5.0
+    up = run_transit(g, "coarse", objective_rate="upper", keep_histories=False)
     assert co.status == up.status == "passed"
     assert co.objective_rate == "corotational" and up.objective_rate == "upper"
     assert co.T_star < 0.9 * up.T_star

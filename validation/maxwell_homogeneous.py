@@ -36,7 +36,7 @@ from oracle.materials import (Maxwell, homogeneous_closed_form, integrate_homoge
                               uniaxial_extension_closed_form)
 
 OUT = ROOT / "docs" / "validation"
-LAW = Maxwell(mu=30.8, G=185.0)  # Table 1, fMLP 0 (Pa s, Pa): λ = 1/6 s
+LAW = Maxwell(mu=30.8, G=185.0, rate="upper")  # Table 1, fMLP 0 (Pa s, Pa): λ = 1/6 s
 COROT = Maxwell(mu=30.8, G=185.0, rate="corotational")
 
 

@@ -34,7 +34,8 @@ from .. import __version__
 from ..geometry import FlatPunch, Plane
 from ..effects import components
 from ..mesh import sphere_curve
-from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
+from ..materials import DEFAULT_RATE, RATES
+from ..solver import CellSolver, Decision, Resolution, SolverError, run_settings, simulate
 from ..units import ParameterError
 
 
@@ -98,11 +99,12 @@ class IndentResult:
     volume_drift: float = float("nan")
     resolution: dict = field(default_factory=dict)
     oracle_version: str = __version__
+    objective_rate: str = DEFAULT_RATE  # the Maxwell law's finite-strain form
 
     def summary(self) -> dict:
         p = self.protocol
         return dict(
-            experiment="indent", G_Pa=p.G, mu_Pa_s=p.mu, gamma_pN_per_um=p.gamma * 1e6,
+            experiment="indent", objective_rate=self.objective_rate, G_Pa=p.G, mu_Pa_s=p.mu, gamma_pN_per_um=p.gamma * 1e6,
             stiffness_nN_per_um=self.stiffness * 1e3, hysteresis=self.hysteresis * 1e15,
             hysteresis_units="nN um", peak_force_nN=self.peak_force * 1e9,
             fit_window_um=[w * 1e6 for w in p.window], status=self.status, reason=self.reason,
@@ -135,13 +137,16 @@ def effective_resolution(protocol: IndentProtocol, resolution: str | Resolution 
 
 
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
-               on_step=None, effects=None, objective_rate: str = "upper") -> IndentResult:
+               on_step=None, effects=None, objective_rate: str = DEFAULT_RATE) -> IndentResult:
     """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
     the paper's model (shear-thinning, dilation tension; a film has no wall to act on here
     except the indenter and the substrate, whose contact it drags). ``objective_rate``:
-    "upper" (default) or "corotational" (:class:`oracle.materials.Maxwell`)."""
+    "corotational" (default since 0.5.0, the paper's formulation) or "upper"
+    (:class:`oracle.materials.Maxwell`)."""
     t_wall = time.perf_counter()
     protocol.validate()
+    if objective_rate not in RATES:
+        raise ParameterError(f"objective_rate must be one of {RATES}, got {objective_rate!r}")
     res = effective_resolution(protocol, resolution, steps_per_stroke)
     L = protocol.R_cell
     S = protocol.G
@@ -175,7 +180,7 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
                                               on_step=on_step, t_stops=(t_turn, t_end))
     except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
         return IndentResult("failed", f"{type(exc).__name__}: {exc}", protocol, wall_s=time.perf_counter() - t_wall,
-                            resolution=res.as_dict())
+                            resolution=res.as_dict(), objective_rate=objective_rate)
     h = log.arrays()
     t = h["t"]
     F = np.asarray(forces[: len(t)]) * S * L**2
@@ -183,7 +188,8 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     depth = depth_s * L
     out = IndentResult(decision.status if decision.status != "ok" else "ok", decision.reason, protocol,
                        t=t * tau, depth=depth, force=F, steps=len(t) - 1, wall_s=0.0,
-                       volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))), resolution=res.as_dict())
+                       volume_drift=float(np.max(np.abs(h["volume"] / V0 - 1.0))), resolution=res.as_dict(),
+                       objective_rate=objective_rate)
     if decision.status != "ok":
         out.wall_s = time.perf_counter() - t_wall
         return out
@@ -256,5 +262,5 @@ def indent_record(result: IndentResult):
         experiment="indent", inputs=indent_inputs(p), outputs=out,
         histories={k: np.asarray(v, dtype=float) for k, v in hist.items()},
         status=result.status, reason=result.reason, oracle_version=result.oracle_version,
-        settings=dict(result.resolution), wall_s=float(result.wall_s),
+        settings=run_settings(result.resolution, result.objective_rate), wall_s=float(result.wall_s),
     )

@@ -34,9 +34,9 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import Constriction
-from ..materials import RATES, ConstantTension, Maxwell, Newtonian
+from ..materials import DEFAULT_RATE, RATES, ConstantTension, Maxwell, Newtonian
 from ..mesh import sphere_curve
-from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, simulate
+from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, run_settings, simulate
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
 
 
@@ -57,7 +57,7 @@ class TransitResult:
     histories: dict = field(default_factory=dict)  # SI: t [s], z_rear [m], ...
     fold_repairs: int = 0  # surface folds cut out (see oracle.mesh.repair_folds)
     oracle_version: str = __version__
-    objective_rate: str = "upper"  # the Maxwell law's finite-strain form
+    objective_rate: str = DEFAULT_RATE  # the Maxwell law's finite-strain form
 
     def summary(self) -> dict:
         g = self.groups
@@ -158,12 +158,12 @@ def run_transit(
     boost_onset: float = 4.0,
     load_ramp: float = 0.0,
     snap_speed: float = 1.0e3,
-    objective_rate: str = "upper",
+    objective_rate: str = DEFAULT_RATE,
 ) -> TransitResult:
     """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups.
-    ``objective_rate``: the Maxwell law's finite-strain form, "upper" (default, every
-    shipped store) or "corotational" (the paper's updated-Lagrangian Hencky;
-    :class:`oracle.materials.Maxwell`).
+    ``objective_rate``: the Maxwell law's finite-strain form, "corotational" (default since
+    0.5.0: the paper's updated-Lagrangian Hencky) or "upper" (upper-convected, the default of
+    oracle ≤ 0.4; :class:`oracle.materials.Maxwell`).
     ``load_ramp`` (in T* units, default 0 = the paper's sudden load at first contact)
     raises ΔP linearly from 0; it matters for soft Maxwell cells (G* ≲ 4), which pass at
     once under a sudden full load (docs/validation/transit_maxwell.md).
@@ -301,7 +301,7 @@ def run_transit(
     )
 
 
-def _failed(params, groups, res, t_wall, reason, objective_rate="upper"):
+def _failed(params, groups, res, t_wall, reason, objective_rate=DEFAULT_RATE):
     return TransitResult(
         status="failed",
         reason=reason,
@@ -342,15 +342,7 @@ def transit_record(result: TransitResult):
         status=result.status,
         reason=result.reason,
         oracle_version=result.oracle_version,
-        settings=transit_settings(result.resolution, result.objective_rate),
+        settings=run_settings(result.resolution, result.objective_rate),
         wall_s=float(result.wall_s),
     )
 
-
-def transit_settings(resolution: dict, objective_rate: str = "upper") -> dict:
-    """The store settings of a transit run: the resolution, and the Maxwell law's
-    objective rate when it is not the default (so default runs keep their keys)."""
-    out = dict(resolution)
-    if objective_rate != "upper":
-        out["objective_rate"] = objective_rate
-    return out
