@@ -336,35 +336,58 @@ def _jacobian(fun, x, names, bounds, f0):
     return J
 
 
-def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
+def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | None = None) -> Fit:
+    """MAP fit with its Laplace posterior. ``fixed`` (name -> value) holds parameters at
+    given values (a conditional fit, as the profile likelihood needs); their rows and
+    columns of the covariance are zero."""
     d = fwd.data
     fit_rows = d.role == "fit"
     data = d.subset(fit_rows)
     names = fwd.names
+    fixed = dict(fixed or {})
+    unknown = set(fixed) - set(names)
+    if unknown:
+        raise ValueError(f"cannot fix {sorted(unknown)}: not parameters of this model ({names})")
     lo = np.array([prior.bounds[n][0] for n in names])
     hi = np.array([prior.bounds[n][1] for n in names])
     if x0 is None:
         x0 = np.array([prior.gaussian.get(n, (0.5 * (prior.bounds[n][0] + prior.bounds[n][1]),))[0]
                        if n.startswith("log_") else 0.0 for n in names])
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    free = np.array([n not in fixed for n in names])
+    x_fix = x0.copy()
+    for j, n in enumerate(names):
+        if n in fixed:
+            x_fix[j] = fixed[n]
+    free_names = [n for n in names if n not in fixed]
 
-    def resid(x):
+    def full(xf):
+        x = x_fix.copy()
+        x[free] = xf
+        return x
+
+    def resid_full(x):
         pred = fwd.predict(x, data)
         r = data.standardise(pred)
         r = np.where(np.isfinite(r), r, 1e3)  # no prediction (e.g. no μ_app: the model cell is held)
         return np.concatenate([r, prior.residuals(names, x)])
 
-    def jac(x):
-        return _jacobian(resid, x, names, prior.bounds, resid(x))
+    def resid(xf):
+        return resid_full(full(xf))
 
-    sol = optimize.least_squares(resid, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac",
-                                 max_nfev=max_iter, xtol=1e-6, ftol=1e-8)
-    x = sol.x
-    r_all = resid(x)
-    J_all = jac(x)
+    def jac(xf):
+        return _jacobian(resid, xf, free_names, prior.bounds, resid(xf))
+
+    sol = optimize.least_squares(resid, x0[free], jac=jac, bounds=(lo[free], hi[free]), method="trf",
+                                 x_scale="jac", max_nfev=max_iter, xtol=1e-6, ftol=1e-8)
+    x = full(sol.x)
+    r_all = resid(sol.x)
+    J_free = jac(sol.x)
+    J_all = np.zeros((len(r_all), len(names)))
+    J_all[:, free] = J_free
     n = int(fit_rows.sum())
-    H = J_all.T @ J_all
-    cov = np.linalg.pinv(H)
+    cov = np.zeros((len(names), len(names)))
+    cov[np.ix_(free, free)] = np.linalg.pinv(J_free.T @ J_free)
     chi2 = float(np.sum(r_all[:n] ** 2))
     prior_chi2 = float(np.sum(r_all[n:] ** 2))
     # Laplace evidence: Gaussian likelihood and priors, flat priors over the bounds of
@@ -381,12 +404,55 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20) -> Fit:
             log_prior_norm -= math.log(prior.gaussian[nme][1] * math.sqrt(2 * math.pi))
         else:
             log_prior_norm -= math.log(prior.bounds[nme][1] - prior.bounds[nme][0])
-    sign, logdet = np.linalg.slogdet(cov)
+    sign, logdet = np.linalg.slogdet(cov[np.ix_(free, free)])
     log_ev = float(-0.5 * (chi2 + prior_chi2) + log_norm + log_prior_norm + 0.5 * len(x) * math.log(2 * math.pi)
                    + 0.5 * (logdet if sign > 0 else -np.inf))
     pred = fwd.predict(x, d)
     return Fit(names, x, cov, chi2, n, len(x), r_all[:n], J_all[:n], prior_chi2, log_ev, pred, bool(sol.success),
                str(sol.message), J_all, r_all)
+
+
+def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float = 0.95,
+                     offsets=(1.0, 2.0, 3.5, 6.0)) -> dict:
+    """Profile-likelihood interval of one parameter of a fit: the values θ at which the
+    conditional minimum of χ² (data and priors, every other parameter re-fitted) rises by
+    χ²₁(level) above the fit's. Each side steps out from the MAP by ``offsets`` × the
+    Laplace sd until the rise passes the threshold, then interpolates linearly in the
+    signed root of the rise; a side that reaches its bound first is reported at the bound
+    (``lo_at_bound``/``hi_at_bound``). A conditional fit below the MAP means the MAP was a
+    local minimum: ``better_fit`` is then True and the interval, measured from the MAP,
+    should not be trusted. About 2 × len(offsets) conditional fits at most."""
+    m, _, _, sd = f.interval(name, level)
+    lo_b, hi_b = prior.bounds[name]
+    sd = sd if sd > 0 else max(1e-3 * (hi_b - lo_b), 1e-12)
+    crit = float(stats.chi2.ppf(level, 1))
+    total0 = f.chi2 + f.prior_chi2
+    seen = [(m, total0)]
+    ends = {}
+    for side, bound in ((-1, lo_b), (+1, hi_b)):
+        x_prev, prev = f.x, (m, 0.0)
+        ends[side] = (bound, True)
+        for k in offsets:
+            th = m + side * k * sd
+            at_bound = (th <= lo_b) if side < 0 else (th >= hi_b)
+            th = min(max(th, lo_b), hi_b)
+            g = fit(fwd, prior, x0=x_prev, fixed={name: th})
+            tot = g.chi2 + g.prior_chi2
+            seen.append((th, tot))
+            rise = tot - total0
+            if rise >= crit:
+                r0, r1 = math.sqrt(max(prev[1], 0.0)), math.sqrt(rise)
+                w = (math.sqrt(crit) - r0) / (r1 - r0) if r1 > r0 else 1.0
+                ends[side] = (prev[0] + w * (th - prev[0]), False)
+                break
+            x_prev, prev = g.x, (th, rise)
+            if at_bound or th == bound:
+                break
+    best = min(t for _, t in seen)
+    return dict(name=name, estimate=float(m), lo=float(ends[-1][0]), hi=float(ends[+1][0]),
+                lo_at_bound=bool(ends[-1][1]), hi_at_bound=bool(ends[+1][1]), level=level, threshold=crit,
+                better_fit=bool(best < total0 - 1e-6), laplace_sd=float(sd),
+                points=[dict(value=float(v), delta_chi2=float(t - total0)) for v, t in sorted(seen)])
 
 
 # --------------------------------------------------------------------------- trace
@@ -484,8 +550,11 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
 
 def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
-             alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0) -> dict:
-    """The whole loop on one data set; returns the report (a JSON-able dict)."""
+             alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
+             profile: bool = True) -> dict:
+    """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
+    also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
+    ``profile``; about 8 conditional fits)."""
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
     if not (data.role == "fit").any():
@@ -520,6 +589,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     report["candidates"] = scores
     lead = [s for s in scores if s["explained"] > 0][:max_refits]
     best = None
+    fits = {}
     for s in lead:
         cand = candidate(s["effect"])
         say(f"refitting with {cand.name}")
@@ -539,9 +609,19 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         summ.update(effect=cand.name, label=cand.label, delta_aic=dAIC, delta_aic_se=se,
                     log_bayes_factor=f.log_evidence - base.log_evidence, explains=bool(f.p_value >= alpha and dAIC > 0))
         report["refits"].append(summ)
-        fwd.n_fe += fe.n_fe
+        fits[cand.name] = (fe, f)
         if summ["explains"] and (best is None or f.chi2 < best["chi2"]):
             best = summ
+    if best is not None and profile:
+        # the chosen effect's interval from its profile likelihood (the Laplace one is too
+        # narrow along curved ridges, docs/loop.md)
+        fe, f = fits[best["effect"]]
+        say(f"profile likelihood of {best['effect']}")
+        pr = profile_interval(fe, prior, f, best["effect"])
+        best["profile"] = pr
+        best["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
+    for fe, _ in fits.values():
+        fwd.n_fe += fe.n_fe
     if best is None:
         report["verdict"] = ("misfit, and no candidate in the library explains it: " +
                              ("the best refit leaves χ²/dof = " + f"{min(r['chi2_dof'] for r in report['refits']):.3g}"
@@ -665,13 +745,14 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
         sc = f"{c['scan_delta_chi2']:.3g} ({c['scan_best']:.3g})" if "scan_delta_chi2" in c else "—"
         lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} |")
     if report["refits"]:
-        lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 %] | explains |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 % Laplace] "
+                  "| [95 % profile] | explains |", "|---|---|---|---|---|---|---|---|"]
         for r in report["refits"]:
             p = r["params"][r["effect"]]
+            prof = (f"[{p['lo95_profile']:.3g}, {p['hi95_profile']:.3g}]" if "lo95_profile" in p else "—")
             lines.append(f"| {r['effect']} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['delta_aic']:.1f} ± "
                          f"{r['delta_aic_se']:.1f} | {r['log_bayes_factor']:.1f} | {p['median']:.3g} "
-                         f"[{p['lo95']:.3g}, {p['hi95']:.3g}] | {r['explains']} |")
+                         f"[{p['lo95']:.3g}, {p['hi95']:.3g}] | {prof} | {r['explains']} |")
     lines += ["", "Parameters after (median and 95 % Laplace interval):", ""]
     for k, v in a["params"].items():
         lines.append(f"- {k}: {v['median']:.4g} [{v['lo95']:.4g}, {v['hi95']:.4g}]")

@@ -244,14 +244,33 @@ class CampaignOracle:
 
 
 def read_points(store: str, points: list[dict], resolution: str):
-    """(X, T*, status) of design points as stored (found by their campaign keys)."""
+    """(X, T*, status) of design points as stored, found by their campaign keys. A point
+    whose key is not in the store (its record was keyed differently from the campaign's
+    probe) is matched by its inputs to within 1e-9 instead, with a warning that names it;
+    a point found neither way is an error."""
+    import warnings
+
     from oracle.campaign import make_job
-    from oracle.store import SampleStore
+    from oracle.store import SampleStore, StoreError
 
     X, T, st = [], [], []
     with SampleStore(store) as s:
+        keys = set(s.keys())
+        recs = None
         for p in points:
-            rec = s.get(make_job(p, resolution).key)
+            key = make_job(p, resolution).key
+            if key in keys:
+                rec = s.get(key)
+            else:
+                recs = list(s.records()) if recs is None else recs
+                near = [r for r in recs if all(math.isclose(r.inputs.get(k, math.nan), p[k], rel_tol=1e-9,
+                                                            abs_tol=1e-12) for k in
+                                               ("R_star", "a_star", "gamma_star", "inv_G_star"))]
+                if not near:
+                    raise StoreError(f"{store}: the campaign stored no run for design point {p} (key {key})")
+                rec = near[-1]
+                warnings.warn(f"{store}: design point {p} is stored under key {rec.key}, not the campaign's "
+                              f"{key}; matched by its inputs", RuntimeWarning)
             inv = p["inv_G_star"]
             X.append([math.inf if inv == 0 else 1.0 / inv, p["R_star"], p["a_star"], p["gamma_star"]])
             T.append(rec.outputs.get("T_star", math.nan))

@@ -16,6 +16,10 @@ from oracle.materials import ShearThinning
 # sizes that matter (base χ²/dof several times the noise's) for the synthetic design
 SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0}
 MU, R_CELL = 100.0, 4.25e-6
+# frames per aspiration curve (free: one FE run gives the whole curve). With 16 the fitted
+# rows have 61 degrees of freedom after a refit, so a correct model exceeds χ²/dof = 1.5 by
+# noise alone in 0.7 % of draws (with 6 frames, 21 dof, in 6.6 %: the test was flaky)
+N_T = 16
 
 
 def _effects(name, value):
@@ -28,7 +32,7 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
     name = str(rng.choice([c.name for c in LIBRARY]))
     truth = SIZES[name]
-    data = synthetic_aspiration(mu=MU, effects=_effects(name, truth), resolution="coarse", heldout=(240.0,),
+    data = synthetic_aspiration(mu=MU, effects=_effects(name, truth), resolution="coarse", heldout=(240.0,), n_times=N_T,
                                 seed=int(rng.integers(1 << 30)))
     rep = run_loop(data, resolution="coarse")
     assert rep["misfit"]["flagged"], name
@@ -38,16 +42,15 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     assert after["chi2_dof"] <= 1.5
     p = after["params"][name]
     assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"]
-    if not (p["lo95"] <= truth <= p["hi95"]):
-        # known defect (docs/loop.md, Limits; issue 7 open): the effect's Laplace interval
-        # is too narrow along its ridge with γ and μ (b runs 5–7 % low: 0.279–0.286 for
-        # 0.3), or unreliable at the box's bound (K); it misses the truth for some noise
-        # draws. Reported as an expected failure, not hidden; every other check is strict.
-        pytest.xfail(f"{name} interval {p} misses {truth} (Laplace too narrow; a profile interval is needed)")
+    # the chosen effect's interval is its profile likelihood's (the Laplace one was too
+    # narrow along the effect's ridge with γ and μ: b = 0.279 [0.260, 0.297] for 0.3)
+    prof = after["profile"]
+    assert prof["lo"] <= p["median"] <= prof["hi"] and not prof["better_fit"]
+    assert p["lo95_profile"] <= truth <= p["hi95_profile"], (name, truth, prof)
 
 
 def test_base_model_data_give_no_misfit_and_no_effect():
-    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), seed=11)
+    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), n_times=N_T, seed=11)
     rep = run_loop(data, resolution="coarse")
     assert not rep["misfit"]["flagged"]
     assert rep["chosen"] is None and rep["refits"] == []
@@ -62,7 +65,7 @@ class _Thickening(ShearThinning):
 
 
 def test_an_effect_outside_the_library_is_reported_as_unexplained():
-    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), seed=5, label="thickening",
+    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), n_times=N_T, seed=5, label="thickening",
                                 material=lambda mu, dP: _Thickening(1.0, math.inf, -0.3, mu / dP))
     rep = run_loop(data, resolution="coarse")
     assert rep["misfit"]["flagged"]

@@ -23,6 +23,13 @@ def test_shipped_stores_have_their_sizes_and_provenance(name, n):
     for key in ("oracle_version", "commit", "resolution", "date", "design"):
         assert prov.get(key), key
     assert prov["resolution"] == "default"
+    # made by the oracle's default law (0.5.0: corotational), so the surrogate and the
+    # emulator trained on them answer for the oracle users run
+    from oracle.materials import DEFAULT_RATE
+
+    with SampleStore(DATA / name) as st:
+        rates = {r.settings.get("objective_rate", "upper") for r in st.records()}
+    assert rates == {DEFAULT_RATE}, rates
     # failed runs are kept with their reasons, never dropped
     failed = tab["status"] == "failed"
     assert all(r for r in tab["reason"][failed])
@@ -69,12 +76,12 @@ def test_shipped_surrogate_loads_with_provenance_and_fast_path(shipped):
 
 
 def test_shipped_indent_emulator_reproduces_table1_scale():
-    """At the paper's Table 1 parameters the emulated stiffness is within 5 % of the
-    paper's (the oracle itself is 3-4 % low, indent_table1.md)."""
+    """At the paper's Table 1 parameters the emulated stiffness is within 3 % of the
+    paper's (the oracle itself is within 1.2 %, indent_table1.md)."""
     from surrogate.indent import IndentEmulator
 
     em = IndentEmulator.load(DATA / "indent_emulator.h5")
     G = np.array([185.0, 625.0, 1350.0])
     x = np.stack([np.full(3, (1 / 6) * 5.1 / 4), 31e-6 / (G * 4e-6)], -1)
     k = em.predict_stiffness(x) * G * 4e-6 * 1e3  # nN/um
-    np.testing.assert_allclose(k, [0.540, 1.65, 3.48], rtol=0.06)
+    np.testing.assert_allclose(k, [0.540, 1.65, 3.48], rtol=0.03)

@@ -89,7 +89,15 @@ def _one(task):
                wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]})
     if kind == "effect" and rep["chosen"] == effect:
         p = rep["after"]["params"][effect]
-        out.update(estimate=p["median"], lo95=p["lo95"], hi95=p["hi95"], covered=bool(p["lo95"] <= truth <= p["hi95"]))
+        out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
+                   covered_laplace=bool(p["lo95"] <= truth <= p["hi95"]))
+        if "lo95_profile" in p:  # the interval the loop reports for the chosen effect
+            out.update(lo95=p["lo95_profile"], hi95=p["hi95_profile"],
+                       covered=bool(p["lo95_profile"] <= truth <= p["hi95_profile"]),
+                       profile_at_bound=bool(rep["after"]["profile"]["hi_at_bound"]
+                                             or rep["after"]["profile"]["lo_at_bound"]))
+        else:
+            out.update(lo95=p["lo95"], hi95=p["hi95"], covered=out["covered_laplace"])
     print(f"{kind} {effect} seed {seed}: {rep['verdict'][:70]} ({out['wall_s']:.0f} s)", flush=True)
     return out
 
