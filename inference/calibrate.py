@@ -81,7 +81,8 @@ def calibrate(data, model_kind: str, out, emulator=None, tensions=None, nwalkers
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res = run(model, str(out / "posterior.h5"), nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
-              seed=seed)
+              seed=seed, fingerprint=_fingerprint(model, emulator or DEFAULT_EMULATOR, data, tensions or DEFAULT_TENSIONS,
+                                                  nwalkers, seed))
     s = summarise(model, res)
     s["data_notes"] = dict(stiffness=getattr(stiff, "notes", None), curves=getattr(curves, "notes", None))
     _write_physical(out / "posterior.h5", model, res)
@@ -92,6 +93,21 @@ def calibrate(data, model_kind: str, out, emulator=None, tensions=None, nwalkers
         corner(model, res, out / "corner.png")
         predictive(model, res, out / "predictive.png", stiff, curves)
     return s
+
+
+def _fingerprint(model, *parts) -> str:
+    """What a posterior depends on: the model's description and the bytes of the emulator
+    and data files (a chain resumes only if all are unchanged)."""
+    import hashlib
+
+    h = hashlib.sha256(json.dumps(model.describe(), sort_keys=True, default=str).encode())
+    for p in parts:
+        for q in (p if isinstance(p, (list, tuple)) else [p]):
+            if isinstance(q, (str, Path)) and Path(q).is_file():
+                h.update(Path(q).read_bytes())
+            else:
+                h.update(repr(q).encode())
+    return h.hexdigest()[:32]
 
 
 def _write_physical(path, model, res):

@@ -79,17 +79,28 @@ def _start(model, nwalkers, rng):
 
 
 def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_every: int = 1000, seed: int = 0,
-        factor: float = 50.0, rtol: float = 0.01, name: str = "mcmc", progress: bool = False) -> MCMCResult:
+        factor: float = 50.0, rtol: float = 0.01, name: str = "mcmc", progress: bool = False,
+        fingerprint: str = "") -> MCMCResult:
     """Sample ``model.log_prob`` (vectorised) with emcee into the HDF5 backend at ``path``
-    (group ``name``). If the backend already holds a chain of the same shape, the run
-    continues from its last state (resume after a restart)."""
+    (group ``name``). If the backend already holds a chain of the same shape and the same
+    ``fingerprint`` (what made the posterior: model, emulator, data), the run continues
+    from its last state (resume after a restart); a chain with another fingerprint is
+    discarded and the run starts afresh, with a warning."""
+    import warnings
+
     import emcee
 
     rng = np.random.default_rng(seed)
     backend = _buffered_backend(path, name)
     resume = os.path.exists(path) and _has_chain(backend, nwalkers, model.ndim)
+    if resume and _fingerprint(backend) != fingerprint:
+        warnings.warn(f"{path}: the chain there was made by another model, emulator or data set "
+                      "(fingerprint differs); starting afresh", RuntimeWarning)
+        resume = False
     if not resume:
         backend.reset(nwalkers, model.ndim)
+        with backend.open("a") as f:
+            f[backend.name].attrs["fingerprint"] = fingerprint
     sampler = emcee.EnsembleSampler(nwalkers, model.ndim, model.log_prob, vectorize=True, backend=backend)
     sampler._random = np.random.mtrand.RandomState(seed + backend.iteration)
     taus = []
@@ -156,6 +167,15 @@ def _buffered_backend(path, name):
             self._buf = []
 
     return BufferedHDFBackend(path, name=name)
+
+
+def _fingerprint(backend) -> str:
+    try:
+        with backend.open() as f:
+            v = f[backend.name].attrs.get("fingerprint", "")
+        return v.decode() if isinstance(v, bytes) else str(v)
+    except (KeyError, OSError):
+        return ""
 
 
 def _has_chain(backend, nwalkers, ndim) -> bool:

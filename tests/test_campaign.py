@@ -227,3 +227,17 @@ def test_objective_rate_is_part_of_the_key():
     assert make_job(dict(q, objective_rate="upper"), "coarse", "indent").key != make_job(q, "coarse", "indent").key
     with pytest.raises(CampaignError, match="objective_rate"):
         run_campaign([dict(p, objective_rate="lower")], "/nonexistent/never.h5", resolution="coarse")
+
+
+def test_a_run_is_stored_under_the_key_the_campaign_computed(tmp_path):
+    """γ* = 0.054109408835149995 comes back from the SI round trip as 0.05410940883515,
+    which rounds to another 12-digit key; the run must report the groups as given (active
+    learning once failed to find this point in its store)."""
+    from oracle.campaign import make_job
+
+    p = dict(inv_G_star=0.4182298162595003, R_star=0.5917643009780772, a_star=4.342039663127612,
+             gamma_star=0.054109408835149995)
+    store = str(tmp_path / "s.h5")
+    run_campaign([p], store, resolution="coarse", progress=False)
+    with SampleStore(store) as st:
+        assert make_job(p, "coarse").key in st

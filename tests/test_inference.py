@@ -123,6 +123,14 @@ def test_paper_model_recovers_G_and_a_short_chain_is_flagged(emulator, tmp_path)
     # resume: the same backend continues from where it stopped
     again = run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=150, check_every=50, seed=1)
     assert again.n_steps == 150
+    # a chain made by another model, emulator or data set is not resumed (its samples
+    # would be mixed into this posterior): it is discarded, with a warning
+    with pytest.warns(RuntimeWarning, match="fingerprint differs"):
+        other = run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=100, check_every=50, seed=1,
+                    fingerprint="another emulator")
+    assert other.n_steps == 100
+    assert run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=150, check_every=50, seed=1,
+               fingerprint="another emulator").n_steps == 150
 
 
 def test_free_model_recovers_parameters_from_force_curves(emulator):

@@ -99,3 +99,41 @@ def test_transit_loop_refuses_bad_input_cleanly(tmp_path, capsys):
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--G", "soft"]) == 2
     assert "--G must be" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+class _LinearForward:
+    """A forward model linear in its parameters, L = log_mu + shear_b t: its profile
+    likelihood is exactly quadratic, so the profile interval must equal the Laplace one."""
+
+    names = ["log_mu", "shear_b"]
+    n_fe = 0
+
+    def __init__(self, data):
+        self.data = data
+
+    def predict(self, x, data=None):
+        d = self.data if data is None else data
+        return x[0] + x[1] * d.t
+
+
+def test_profile_interval_of_a_linear_model_is_the_laplace_interval():
+    from inference.loop import Measurements, default_prior, fit, profile_interval
+
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 1.0, 30)
+    y = 2.0 + 0.3 * t + rng.normal(0.0, 0.05, t.size)
+    n = t.size
+    d = Measurements(np.array(["Lp"] * n), np.full(n, 100.0), np.full(n, 2e-6), np.full(n, 4e-6), t, y,
+                     np.full(n, 0.05), np.array(["fit"] * n))
+    fwd = _LinearForward(d)
+    prior = default_prior()
+    f = fit(fwd, prior, x0=np.array([1.5, 0.1]))
+    m, lo, hi, sd = f.interval("shear_b")
+    pr = profile_interval(fwd, prior, f, "shear_b")
+    assert not (pr["lo_at_bound"] or pr["hi_at_bound"] or pr["better_fit"])
+    assert pr["lo"] == pytest.approx(lo, abs=0.02 * sd) and pr["hi"] == pytest.approx(hi, abs=0.02 * sd)
+    # held at a value, the conditional fit keeps it and re-fits the other parameter
+    g = fit(fwd, prior, x0=f.x, fixed={"shear_b": 0.5})
+    assert g.x[1] == 0.5 and g.cov[1, 1] == 0.0 and g.chi2 > f.chi2
+    with pytest.raises(ValueError, match="cannot fix"):
+        fit(fwd, prior, fixed={"log_G": 1.0})

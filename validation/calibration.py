@@ -68,8 +68,7 @@ def part_real():
             ok = all(abs(r) <= 0.10 for r in rel)
             L += ["", "Posterior medians of G against the paper's 185, 625, 1350 Pa: "
                   + ", ".join(f"{100 * r:+.1f} %" for r in rel) + f" (target within 10 %: {'PASS' if ok else 'FAIL'}). "
-                  "The oracle's stiffness at the paper's parameters is 3-4 % below Table 1 "
-                  "(indent_table1.md), so the medians sit that much above the paper's values.", ""]
+                  + _oracle_offset() + " The 10 % measurement errors are assumed (the data file says so).", ""]
             out["paper_G_rel"] = rel
         else:
             c = np.array(s["log_correlation_G_mu_gamma"])
@@ -313,6 +312,17 @@ def part_fe(n, workers):
           "(median absolute)."]
     write_outputs("calibration_fe", dict(n=n, ess=ess, rows=rows, ll_fe=ll_fe.tolist(), ll_em=ll_em.tolist(),
                                          draws_G_mu_gamma=np.stack([G, mu, gamma], 1).tolist()), L)
+
+
+def _oracle_offset() -> str:
+    """What the FE oracle itself gives at the paper's parameters (indent_table1.json)."""
+    p = ROOT / "docs" / "validation" / "indent_table1.json"
+    if not p.exists():
+        return ""
+    rows = json.loads(p.read_text())["rows"]
+    errs = ", ".join(f"{100 * r['rel_err']:+.1f} %" for r in rows)
+    return (f"For reference, the FE oracle's stiffness at the paper's parameters is {errs} against Table 1 "
+            "(indent_table1.md, default law); the posterior also carries the emulator's error and the priors.")
 
 
 def main():

@@ -176,9 +176,14 @@ def run_transit(
     snap-through", so it is never mistaken for a creeping passage (the surrogate's
     ``snap`` outcome: T* below its threshold)."""
     t_wall = time.perf_counter()
-    if isinstance(params, TransitGroups):
-        params = transit_to_si(params)
+    given = params if isinstance(params, TransitGroups) else None
+    if given is not None:
+        params = transit_to_si(given)
     groups = si_to_transit(params)  # validates the ranges
+    if given is not None:
+        # report the groups as given: the SI round trip can move a group by one ulp, and a
+        # record keyed by the moved value would not be found under the campaign's key
+        groups = given
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
     if objective_rate not in RATES:
         raise ParameterError(f"objective_rate must be one of {RATES}, got {objective_rate!r}")
