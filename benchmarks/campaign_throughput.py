@@ -9,9 +9,9 @@ time covers the whole campaign including store appends; the local pool's include
 spawning its workers and their imports. The Dask row is timed from a connected client,
 as on a cluster that is already up (its workers import the oracle on their first task,
 as the pool's do); the cluster's own start-up is reported separately. The Dask path is
-timed twice: with Dask's defaults, and with the workers' statistical profiler off
-(``distributed.worker.profile.enabled: false``; it samples every thread's stack every
-10 ms, which a pure-Python FE loop pays for). Writes docs/validation/benchmark_campaign.md. Run it on an idle machine.
+timed twice: with Dask's defaults, and with ``oracle.campaign.DASK_WORKER_CONFIG``
+(the nanny's MALLOC_TRIM_THRESHOLD_ unset, so glibc keeps its dynamic mmap threshold,
+and the workers' statistical profiler off). Writes docs/validation/benchmark_campaign.md. Run it on an idle machine.
 
     OMP_NUM_THREADS=1 python benchmarks/campaign_throughput.py [--n 12]
 """
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "validation"))
 
-from oracle.campaign import INDENT_BOX, box_design, run_campaign  # noqa: E402
+from oracle.campaign import DASK_WORKER_CONFIG, INDENT_BOX, box_design, run_campaign  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
 from _report import write_markdown  # noqa: E402
 
@@ -58,15 +58,15 @@ def main():
         from distributed import Client, LocalCluster
 
         startup = {}
-        for label, profile in (("Dask LocalCluster, 2 workers", True),
-                               ("Dask LocalCluster, 2 workers, worker profiler off", False)):
+        for label, cfg in (("Dask LocalCluster, 2 workers, Dask defaults", {}),
+                           ("Dask LocalCluster, 2 workers, DASK_WORKER_CONFIG", DASK_WORKER_CONFIG)):
             t0 = time.perf_counter()
-            with dask.config.set({"distributed.worker.profile.enabled": profile}), \
+            with dask.config.set(cfg), \
                     LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
                     Client(cl) as client:
                 client.wait_for_workers(2)
                 startup[label] = time.perf_counter() - t0
-                rows[label], runs[label] = _timed(points, f"{tmp}/dask{int(profile)}.h5", scheduler=client)
+                rows[label], runs[label] = _timed(points, f"{tmp}/dask{len(cfg)}.h5", scheduler=client)
     per_h = {k: args.n / v * 3600 for k, v in rows.items()}
     speedup = per_h["2 local workers"] / per_h["1 local worker"]
     dask_cost = {k: rows[k] / rows["2 local workers"] - 1 for k in rows if k.startswith("Dask")}

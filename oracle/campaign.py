@@ -51,6 +51,18 @@ INDENT_BOX = {
 }
 
 BOXES = {"transit": TRANSIT_BOX, "indent": INDENT_BOX}
+
+# Dask settings for workers that run FE jobs (``dask.config.set(DASK_WORKER_CONFIG)`` before
+# starting a cluster; as YAML or DASK_* variables on a real one). Measured in
+# docs/validation/benchmark_campaign.md: with Dask's defaults the runs took 1.36x as long
+# as in local worker processes. The nanny's default MALLOC_TRIM_THRESHOLD_=65536 switches
+# off glibc's dynamic mmap threshold, so every NumPy temporary above 128 KiB is mapped and
+# unmapped again; and the workers' statistical profiler samples the FE thread every 10 ms.
+# Both off, the Dask path costs a few per cent.
+DASK_WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
+}
 EXPERIMENTS = tuple(BOXES)
 
 
@@ -401,6 +413,19 @@ def _run_local(todo, workers, finished):
         pool.join()
 
 
+def _worker_settings() -> dict:
+    """On a Dask worker: the settings that slow FE runs down (see DASK_WORKER_CONFIG)."""
+    import dask
+
+    return dict(malloc_trim=os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+                profile=bool(dask.config.get("distributed.worker.profile.enabled", True)))
+
+
+def _slow_workers(settings: dict) -> list:
+    """Workers (address -> :func:`_worker_settings`) whose settings slow FE runs down."""
+    return [w for w, s in settings.items() if s.get("malloc_trim") is not None or s.get("profile")]
+
+
 def _run_dask(todo, scheduler, finished):
     try:
         from distributed import Client, as_completed
@@ -409,6 +434,13 @@ def _run_dask(todo, scheduler, finished):
     own = not isinstance(scheduler, Client)
     client = Client(scheduler) if own else scheduler
     try:
+        slow = _slow_workers(client.run(_worker_settings))
+        if slow:
+            import warnings
+
+            warnings.warn(f"Dask workers {sorted(slow)[:4]} run with MALLOC_TRIM_THRESHOLD_ set or their profiler on: "
+                          "FE runs take about 1.3x as long there (docs/campaigns.md); start the workers with "
+                          "oracle.campaign.DASK_WORKER_CONFIG", RuntimeWarning)
         futures = [client.submit(run_job, j, key=f"{j.experiment}-{j.key}", pure=False) for j in todo]
         for fut in as_completed(futures):
             finished(fut.result())

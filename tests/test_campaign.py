@@ -94,14 +94,30 @@ def test_second_writer_is_refused(tmp_path):
 
 
 def test_dask_local_cluster(tmp_path):
+    """The Dask path stores every run; workers started with Dask's defaults (which slow FE
+    runs down ~1.3x, benchmark_campaign.md) get a warning, workers started with
+    DASK_WORKER_CONFIG do not."""
+    import warnings
+
+    import dask
+
+    from oracle.campaign import DASK_WORKER_CONFIG
+
     distributed = pytest.importorskip("distributed")
     store = str(tmp_path / "d.h5")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        s = run_campaign(POINTS, store, resolution="coarse", scheduler=client, progress=False)
+    with dask.config.set(DASK_WORKER_CONFIG), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                     dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            s = run_campaign(POINTS, store, resolution="coarse", scheduler=client, progress=False)
     assert s.run == 2 and s.by_status == {"passed": 2}
     with SampleStore(store, "r") as st:
         assert len(st) == 2
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        with pytest.warns(RuntimeWarning, match="MALLOC_TRIM_THRESHOLD_"):
+            run_campaign(POINTS[:1], str(tmp_path / "d2.h5"), resolution="coarse", scheduler=client, progress=False)
 
 
 def test_cli_sample_and_export(tmp_path, capsys):
