@@ -19,6 +19,7 @@ and the workers' statistical profiler off). Writes docs/validation/benchmark_cam
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -58,8 +59,13 @@ def main():
         from distributed import Client, LocalCluster
 
         startup = {}
-        for label, cfg in (("Dask LocalCluster, 2 workers, Dask defaults", {}),
-                           ("Dask LocalCluster, 2 workers, DASK_WORKER_CONFIG", DASK_WORKER_CONFIG)):
+        # the config first: starting a cluster with Dask's defaults leaves
+        # MALLOC_TRIM_THRESHOLD_ in this process's environment, and every later worker
+        # inherits it whatever the config says (measured: the campaign warned, 1.38x)
+        for label, cfg in (("Dask LocalCluster, 2 workers, DASK_WORKER_CONFIG", DASK_WORKER_CONFIG),
+                           ("Dask LocalCluster, 2 workers, Dask defaults", {})):
+            if cfg:
+                os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
             t0 = time.perf_counter()
             with dask.config.set(cfg), \
                     LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
