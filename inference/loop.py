@@ -366,14 +366,11 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         x[free] = xf
         return x
 
-    def resid_full(x):
-        pred = fwd.predict(x, data)
-        r = data.standardise(pred)
+    def resid(xf):
+        x = full(xf)
+        r = data.standardise(fwd.predict(x, data))
         r = np.where(np.isfinite(r), r, 1e3)  # no prediction (e.g. no μ_app: the model cell is held)
         return np.concatenate([r, prior.residuals(names, x)])
-
-    def resid(xf):
-        return resid_full(full(xf))
 
     def jac(xf):
         return _jacobian(resid, xf, free_names, prior.bounds, resid(xf))
@@ -433,9 +430,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
         x_prev, prev = f.x, (m, 0.0)
         ends[side] = (bound, True)
         for k in offsets:
-            th = m + side * k * sd
-            at_bound = (th <= lo_b) if side < 0 else (th >= hi_b)
-            th = min(max(th, lo_b), hi_b)
+            th = min(max(m + side * k * sd, lo_b), hi_b)
             g = fit(fwd, prior, x0=x_prev, fixed={name: th})
             tot = g.chi2 + g.prior_chi2
             seen.append((th, tot))
@@ -446,7 +441,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
                 ends[side] = (prev[0] + w * (th - prev[0]), False)
                 break
             x_prev, prev = g.x, (th, rise)
-            if at_bound or th == bound:
+            if th == bound:  # the side reached its bound below the threshold
                 break
     best = min(t for _, t in seen)
     return dict(name=name, estimate=float(m), lo=float(ends[-1][0]), hi=float(ends[+1][0]),

@@ -170,12 +170,9 @@ class Job:
 
 
 def _objective_rate(point: dict) -> str:
-    from .materials import DEFAULT_RATE, RATES
+    from .materials import DEFAULT_RATE, check_rate
 
-    rate = point.get("objective_rate", DEFAULT_RATE)
-    if rate not in RATES:
-        raise ParameterError(f"objective_rate must be one of {RATES}, got {rate!r}")
-    return rate
+    return check_rate(point.get("objective_rate", DEFAULT_RATE))
 
 
 def _transit_job(point: dict, resolution: str) -> Job:

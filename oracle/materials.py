@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .units import ParameterError
+
 
 @dataclass(frozen=True)
 class Newtonian:
@@ -93,15 +95,20 @@ RATES = ("upper", "corotational")
 DEFAULT_RATE = "corotational"
 
 
+def check_rate(rate: str) -> str:
+    """``rate`` if it names an objective rate, else a ParameterError (a ValueError)."""
+    if rate not in RATES:
+        raise ParameterError(f"objective rate (objective_rate) must be one of {RATES}, got {rate!r}")
+    return rate
+
+
 def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = DEFAULT_RATE) -> np.ndarray:
     """The old stress carried through one step by the objective rate of the law:
     ``upper`` (upper-convected, τ^∇): F τ Fᵀ with F = I + dt ∇u; ``corotational``
     (Jaumann, τ°): R τ Rᵀ with the step's rotation (:func:`step_rotation`)."""
-    if rate == "upper":
+    if check_rate(rate) == "upper":
         return push_forward(tau, step_deformation(grad, dt))
-    if rate == "corotational":
-        return push_forward(tau, step_rotation(grad, dt))
-    raise ValueError(f"objective rate must be one of {RATES}, got {rate!r}")
+    return push_forward(tau, step_rotation(grad, dt))
 
 
 @dataclass(frozen=True)
@@ -144,8 +151,7 @@ class Maxwell:
     has_history = True
 
     def __post_init__(self):
-        if self.rate not in RATES:
-            raise ValueError(f"objective rate must be one of {RATES}, got {self.rate!r}")
+        check_rate(self.rate)
 
     def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
         """The old stress carried through a step of velocity gradient ``grad``."""
@@ -311,8 +317,7 @@ class ShearThinning:
         return convect_stress(tau, grad, dt, self.rate)
 
     def __post_init__(self):
-        if self.rate not in RATES:
-            raise ValueError(f"objective rate must be one of {RATES}, got {self.rate!r}")
+        check_rate(self.rate)
         if not (0.0 <= self.b < 1.0):
             raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
         if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):

@@ -34,7 +34,7 @@ from .. import __version__
 from ..geometry import FlatPunch, Plane
 from ..effects import components
 from ..mesh import sphere_curve
-from ..materials import DEFAULT_RATE, RATES
+from ..materials import DEFAULT_RATE, check_rate
 from ..solver import CellSolver, Decision, Resolution, SolverError, run_settings, simulate
 from ..units import ParameterError
 
@@ -145,8 +145,7 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     (:class:`oracle.materials.Maxwell`)."""
     t_wall = time.perf_counter()
     protocol.validate()
-    if objective_rate not in RATES:
-        raise ParameterError(f"objective_rate must be one of {RATES}, got {objective_rate!r}")
+    check_rate(objective_rate)
     res = effective_resolution(protocol, resolution, steps_per_stroke)
     L = protocol.R_cell
     S = protocol.G

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import __version__
 from ..geometry import Constriction
-from ..materials import DEFAULT_RATE, RATES, ConstantTension, Maxwell, Newtonian
+from ..materials import DEFAULT_RATE, ConstantTension, check_rate, Maxwell, Newtonian
 from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, run_settings, simulate
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
@@ -185,8 +185,7 @@ def run_transit(
         # record keyed by the moved value would not be found under the campaign's key
         groups = given
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
-    if objective_rate not in RATES:
-        raise ParameterError(f"objective_rate must be one of {RATES}, got {objective_rate!r}")
+    check_rate(objective_rate)  # the Newtonian path builds no Maxwell law to check it
     L = params.R_cell
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
     body = Constriction(params.R_min, params.a, params.R_capillary).scaled(L)
@@ -306,7 +305,7 @@ def run_transit(
     )
 
 
-def _failed(params, groups, res, t_wall, reason, objective_rate=DEFAULT_RATE):
+def _failed(params, groups, res, t_wall, reason, objective_rate):
     return TransitResult(
         status="failed",
         reason=reason,
