@@ -67,7 +67,7 @@ def main():
          f"One core (OMP_NUM_THREADS=1). Prediction with {'the shipped surrogate' if use is not em else 'the synthetic fit'}.",
          "", "| task | time | target |", "|---|---|---|",
          f"| fit on 500 runs (4 restarts) | {fit_s:.1f} s | <= 60 s: {'PASS' if fit_s <= 60 else 'FAIL'} |",
-         f"| tabulate the fast path (17x17x25x13 grid) | {tab_s:.1f} s | |",
+         f"| tabulate the fast path ({'x'.join(map(str, em.table_.shape))} grid) | {tab_s:.1f} s | |",
          f"| 10^6 predictions of T* (mean and std), fast path, best of 3 | {fast_s:.2f} s ({rate:,.0f} per s) | "
          f">= 1,000,000 per s: {'PASS' if rate >= 1e6 else 'FAIL'} |",
          f"| 10^6 outcome probabilities (blocked / snap / creep) | {proba_s:.2f} s | |",

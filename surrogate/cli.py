@@ -28,7 +28,7 @@ def cmd_fit(args, emit, CLIError):
         table = _parse_table(args.table) if args.table else None
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    em = TransitEmulator(nu=args.nu, n_restarts=args.restarts, box=box)
+    em = TransitEmulator(nu=args.nu, n_restarts=args.restarts, box=box, amplitude_model=args.amplitude_model)
     import time
 
     t0 = time.perf_counter()
@@ -42,11 +42,13 @@ def cmd_fit(args, emit, CLIError):
                                       class_counts=em.class_counts_, oracle_version=__version__,
                                       fit_seconds=round(fit_s, 2), table=list(table) if table else None))
     s = dict(out=args.out, n_runs=int(len(T)), n_train=em.n_train_, n_failed=em.n_failed_, classes=em.class_counts_,
-             length_scale=em.length_scale_.tolist(), amplitude=em.amplitude_, noise=em.noise_, fit_s=fit_s)
+             length_scale=em.length_scale_.tolist(), amplitude=em.amplitude_, amplitude_model=em.amplitude_model,
+             noise=em.noise_, fit_s=fit_s)
     emit(s, args.json, [f"{args.out}: GP on {em.n_train_} creeping runs ({em.class_counts_}), "
                         f"{em.n_failed_} failed runs left out, fit {fit_s:.1f} s",
                         f"length scales (unit box) {np.round(em.length_scale_, 3).tolist()}, "
-                        f"amplitude {em.amplitude_:.3g}, noise sd {math.sqrt(em.noise_):.3g} (log T*)"])
+                        f"amplitude {em.amplitude_:.3g} ({em.amplitude_model} log modulation), "
+                        f"noise sd {math.sqrt(em.noise_):.3g} (log T*)"])
     return 0
 
 
@@ -95,8 +97,13 @@ def cmd_sobol(args, emit, CLIError):
     from .transit import TransitEmulator
 
     em = TransitEmulator.load(args.surrogate)
-    out = sobol_indices(em, n_base=args.n, n_draws=args.draws, seed=args.seed)
-    lines = [f"Sobol indices of log T* over the box (N = {out['n_base']}, {out['n_draws']} GP draws)"]
+    try:
+        out = sobol_indices(em, n_base=args.n, n_draws=args.draws, seed=args.seed, G_star_min=args.G_star_min)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    where = "the box" if args.G_star_min is None else f"the box with G* >= {args.G_star_min:g}"
+    lines = [f"Sobol indices of log T* over {where} (N = {out['n_base']}, {out['n_draws']} GP draws; "
+             f"creeping on {100 * out['creep_fraction']:.1f} %)"]
     for name, v in out["indices"].items():
         lines.append(f"{name:12s} S1 {v['S1']:.3f} [{v['S1_lo']:.3f}, {v['S1_hi']:.3f}]  "
                      f"ST {v['ST']:.3f} [{v['ST_lo']:.3f}, {v['ST_hi']:.3f}]")
@@ -128,6 +135,8 @@ def add_parsers(sub, wrap, _float):
     pf.add_argument("--out", required=True, help="output surrogate file (.h5)")
     pf.add_argument("--nu", type=float, default=2.5, choices=[0.5, 1.5, 2.5], help="Matérn smoothness")
     pf.add_argument("--restarts", type=int, default=4, help="optimiser restarts")
+    pf.add_argument("--amplitude-model", default="quadratic", choices=["quadratic", "constant"],
+                    help="log amplitude of the kernel: quadratic in the inputs (default) or constant (stationary)")
     pf.add_argument("--table", default="17,17,25,13", help="grid of the fast path per feature ('' for none)")
     pf.add_argument("--json", action="store_true")
     pf.set_defaults(func=wrap(cmd_fit))
@@ -150,6 +159,9 @@ def add_parsers(sub, wrap, _float):
     pb.add_argument("--n", type=int, default=512, help="base sample size")
     pb.add_argument("--draws", type=int, default=200, help="GP posterior draws")
     pb.add_argument("--seed", type=int, default=0)
+    pb.add_argument("--G-star-min", type=float, default=8.0,
+                    help="indices over the sub-box G* >= this (default 8, Eq. 21's range: below G* ~ 4 cells snap "
+                         "through and the creeping branch is an extrapolation); 0 < value")
     pb.add_argument("--json", action="store_true")
     pb.set_defaults(func=wrap(cmd_sobol))
 

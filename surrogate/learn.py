@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .transit import TransitEmulator, matern
+from .transit import TransitEmulator
 
 
 # --------------------------------------------------------------------------- state
@@ -125,13 +125,11 @@ def _posterior_cov(em: TransitEmulator, A: np.ndarray, B: np.ndarray | None = No
     """Posterior covariance (latent, no noise) of the GP correction between unit-box points."""
     from scipy.linalg import solve_triangular
 
-    VA = solve_triangular(em.L_, em.amplitude_ * matern(em.X_train_, A, em.length_scale_, em.nu), lower=True,
-                          check_finite=False)
+    VA = solve_triangular(em.L_, em.kernel(em.X_train_, A), lower=True, check_finite=False)
     if B is None:
-        return em.amplitude_ * matern(A, A, em.length_scale_, em.nu) - VA.T @ VA
-    VB = solve_triangular(em.L_, em.amplitude_ * matern(em.X_train_, B, em.length_scale_, em.nu), lower=True,
-                          check_finite=False)
-    return em.amplitude_ * matern(A, B, em.length_scale_, em.nu) - VA.T @ VB
+        return em.kernel(A, A) - VA.T @ VA
+    VB = solve_triangular(em.L_, em.kernel(em.X_train_, B), lower=True, check_finite=False)
+    return em.kernel(A, B) - VA.T @ VB
 
 
 class IntegratedVarianceReduction:

@@ -15,10 +15,20 @@ Inputs are the dimensionless groups (G*, R*, a*, γ*), G* = inf meaning Newtonia
 GP works in the transformed inputs z = (1/G*, R*, log a*, γ*), scaled to the unit box of
 the training range, and on log T*. The paper's Eq. 21 (Eq. 22 when G* = inf) is the
 prior mean, so the GP learns the correction log T* − log T*_Eq21. The kernel is an
-anisotropic Matérn (ν = 5/2 by default) times an amplitude, plus a white-noise term for
-the oracle's discretisation error, all fitted by maximum marginal likelihood
-(scikit-learn's optimiser, with restarts); prediction is done here from the stored
-arrays, so a saved emulator reproduces its predictions bit for bit.
+anisotropic Matérn (ν = 5/2 by default) times an input-dependent amplitude,
+
+    k(z, z') = A s(z) s(z') Matérn(z, z'),   log s(z) = c · φ(z),
+
+plus a white-noise term for the oracle's discretisation error. With
+``amplitude_model="quadratic"`` (the default) φ holds the linear and quadratic monomials
+of z (14 terms); ``"constant"`` (s ≡ 1) is the stationary kernel the shipped surrogate used before.
+The correction is ~0.1 % over most of the box and tens of per cent next to the
+snap-through boundary (low G*, high R*); a stationary kernel must take one amplitude and
+one set of length scales for both, and its predictive intervals are then far too wide
+over most of the box (docs/validation/surrogate.md). A product S K S with S diagonal
+is a valid covariance for any s. All hyperparameters are fitted by maximum marginal
+likelihood (L-BFGS-B on the analytic gradient, with restarts); prediction is done here
+from the stored arrays, so a saved emulator reproduces its predictions bit for bit.
 
 The outcome classifier is a multinomial logistic regression on cubic polynomial
 features of z (scikit-learn). With a single outcome in the training data it returns
@@ -45,6 +55,7 @@ from .baseline import eq21
 FEATURES = ("inv_G_star", "R_star", "log_a_star", "gamma_star")
 INPUTS = ("G_star", "R_star", "a_star", "gamma_star")
 CLASSES = ("blocked", "snap", "creep")
+AMPLITUDE_MODELS = ("constant", "quadratic")
 FORMAT = "neutrophil-transit-surrogate"
 FORMAT_VERSION = 1
 _CHUNK = 20000
@@ -129,6 +140,99 @@ def _poly(z: np.ndarray, powers: np.ndarray) -> np.ndarray:
     return out
 
 
+def amplitude_basis(Z: np.ndarray, model: str) -> np.ndarray:
+    """φ(z) of the log amplitude, shape Z.shape[:-1] + (m,): none for ``"constant"``; the
+    4 linear and 10 quadratic monomials of the unit-box z for ``"quadratic"``."""
+    Z = np.asarray(Z, dtype=float)
+    if model == "constant":
+        return np.zeros(Z.shape[:-1] + (0,))
+    if model == "quadratic":
+        quad = [Z[..., i] * Z[..., j] for i in range(4) for j in range(i, 4)]
+        return np.concatenate([Z, np.stack(quad, axis=-1)], axis=-1)
+    raise SurrogateError(f"unknown amplitude model {model!r} (choose {' or '.join(AMPLITUDE_MODELS)})")
+
+
+def _neg_log_marginal(theta, D2, y, P, nu):
+    """Negative log marginal likelihood of the GP and its gradient in
+    θ = (log A, log ℓ (4), c (m), log noise). D2: (4, n, n) squared coordinate
+    differences; P: (n, m) amplitude basis."""
+    from scipy.linalg import cho_solve, lapack
+
+    n, m = len(y), P.shape[1]
+    amp, ell = np.exp(theta[0]), np.exp(theta[1:5])
+    c, noise = theta[5:5 + m], np.exp(theta[5 + m])
+    w = 1.0 / ell**2
+    r = np.sqrt(np.tensordot(w, D2, 1))
+    if nu == 2.5:
+        t = math.sqrt(5.0) * r
+        e = np.exp(-t)
+        k0 = (1.0 + t + t * t / 3.0) * e
+        dk = (5.0 / 3.0) * (1.0 + t) * e  # d k0 / d log ℓ_k = dk (Δ_k / ℓ_k)^2
+    elif nu == 1.5:
+        t = math.sqrt(3.0) * r
+        e = np.exp(-t)
+        k0 = (1.0 + t) * e
+        dk = 3.0 * e
+    else:  # 0.5
+        k0 = np.exp(-r)
+        dk = np.where(r > 0, k0 / np.maximum(r, 1e-300), 0.0)
+    sv = np.exp(P @ c)
+    S = np.outer(sv, sv)
+    K = amp * k0 * S
+    Kf = K.copy()
+    Kf[np.diag_indices(n)] += noise + 1e-10
+    L, info = lapack.dpotrf(Kf, lower=1, clean=1)
+    if info != 0:
+        return 1e25, np.zeros_like(theta)
+    alpha = cho_solve((L, True), y)
+    f = 0.5 * y @ alpha + np.log(np.diag(L)).sum() + 0.5 * n * math.log(2 * math.pi)
+    Ki, info = lapack.dpotri(L, lower=1)
+    Ki = np.tril(Ki) + np.tril(Ki, -1).T
+    W = np.outer(alpha, alpha) - Ki
+    WK = W * K
+    g = np.empty_like(theta)
+    g[0] = -0.5 * WK.sum()
+    B = W * (amp * dk * S)
+    g[1:5] = -0.5 * w * np.tensordot(D2, B, ((1, 2), (0, 1)))
+    if m:  # d K_ij / d c = K_ij (φ_i + φ_j); W symmetric
+        g[5:5 + m] = -WK.sum(1) @ P
+    g[5 + m] = -0.5 * np.trace(W) * noise
+    return f, g
+
+
+def _fit_hyperparameters(Z, y, nu, amplitude_model, noise_bounds, n_restarts, random_state, explore_iter=60):
+    """Maximum marginal likelihood: (amplitude, length scales, amplitude coefficients,
+    noise, log marginal likelihood), best of 1 + n_restarts L-BFGS-B starts."""
+    from scipy.optimize import minimize
+
+    P = amplitude_basis(Z, amplitude_model)
+    m = P.shape[1]
+    D2 = np.ascontiguousarray(np.moveaxis((Z[:, None, :] - Z[None, :, :]) ** 2, -1, 0))
+    var0 = max(float(np.var(y)), 1e-6)
+    lo_n, hi_n = (math.log(b) for b in noise_bounds)
+    bounds = ([(math.log(1e-6), math.log(1e3))] + [(math.log(1e-2), math.log(1e2))] * 4
+              + [(-15.0, 15.0)] * m + [(lo_n, hi_n)])
+    rng = np.random.default_rng(random_state)
+    # every start runs a short exploration; the best one is then polished to convergence
+    # (a full L-BFGS-B run from each start costs ~5x more and picked the same optimum on
+    # the shipped data)
+    runs = []
+    for start in range(1 + int(n_restarts)):
+        ell0 = np.full(4, 0.5) if start == 0 else np.exp(rng.uniform(math.log(0.1), math.log(10.0), 4))
+        theta0 = np.concatenate([[math.log(var0)], np.log(ell0), np.zeros(m),
+                                 [min(max(math.log(1e-5), lo_n), hi_n)]])
+        runs.append(minimize(_neg_log_marginal, theta0, args=(D2, y, P, nu), jac=True, method="L-BFGS-B",
+                             bounds=bounds, options=dict(maxiter=explore_iter) if n_restarts else {}))
+    best = min(runs, key=lambda r: r.fun)
+    if n_restarts:
+        polished = minimize(_neg_log_marginal, best.x, args=(D2, y, P, nu), jac=True, method="L-BFGS-B",
+                            bounds=bounds)
+        best = polished if polished.fun <= best.fun else best
+    th = best.x
+    return (float(np.exp(th[0])), np.exp(th[1:5]), np.asarray(th[5:5 + m], dtype=float),
+            float(np.exp(th[5 + m])), float(-best.fun))
+
+
 # --------------------------------------------------------------------------- emulator
 
 
@@ -138,6 +242,8 @@ class TransitEmulator:
     Parameters
     ----------
     nu : Matérn smoothness (0.5, 1.5, 2.5).
+    amplitude_model : ``"quadratic"`` (log amplitude quadratic in the unit-box inputs) or
+        ``"constant"`` (stationary kernel).
     prior_mean : ``"eq21"`` (the paper's fit; the GP learns the correction) or ``"none"``.
     n_restarts : restarts of the marginal-likelihood optimiser.
     noise_bounds : bounds of the white-noise variance (of log T*), the oracle's
@@ -150,8 +256,10 @@ class TransitEmulator:
 
     def __init__(self, nu: float = 2.5, prior_mean: str = "eq21", n_restarts: int = 4,
                  noise_bounds=(1e-8, 1e-2), snap_threshold: float = 0.02, classifier_C: float = 100.0,
-                 classifier_degree: int = 3, box=None, random_state: int = 0):
+                 classifier_degree: int = 3, box=None, random_state: int = 0,
+                 amplitude_model: str = "quadratic"):
         self.nu = nu
+        self.amplitude_model = amplitude_model
         self.prior_mean = prior_mean
         self.n_restarts = n_restarts
         self.noise_bounds = noise_bounds
@@ -162,7 +270,7 @@ class TransitEmulator:
         self.random_state = random_state
 
     def get_params(self) -> dict:
-        return dict(nu=self.nu, prior_mean=self.prior_mean, n_restarts=self.n_restarts,
+        return dict(nu=self.nu, amplitude_model=self.amplitude_model, prior_mean=self.prior_mean, n_restarts=self.n_restarts,
                     noise_bounds=list(self.noise_bounds), snap_threshold=self.snap_threshold,
                     classifier_C=self.classifier_C, classifier_degree=self.classifier_degree,
                     box=None if self.box is None else [list(map(float, b)) for b in self.box],
@@ -195,9 +303,9 @@ class TransitEmulator:
         store statuses ('passed', 'blocked', 'failed'; default all passed). Failed runs
         are left out and counted in ``n_failed_``. ``keep_hyperparameters``: condition on
         the new data with the fitted kernel (no optimisation; for cheap updates)."""
-        from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
-
+        if self.nu not in (0.5, 1.5, 2.5):
+            raise SurrogateError(f"nu must be 0.5, 1.5 or 2.5, got {self.nu}")
+        amplitude_basis(np.zeros((1, 4)), self.amplitude_model)  # validates the model name
         X = as_groups(X)
         if X.ndim != 2:
             raise SurrogateError("fit needs X of shape (n, 4)")
@@ -230,17 +338,10 @@ class TransitEmulator:
             self.n_train_ = int(creep.sum())
             self.class_counts_ = {c: int(np.sum(lab == c)) for c in CLASSES}
             return self
-        var0 = max(float(np.var(rs)), 1e-6)
-        kernel = (ConstantKernel(var0, (1e-6, 1e2)) * Matern(np.full(4, 0.5), (1e-2, 1e2), nu=self.nu)
-                  + WhiteKernel(max(1e-5, self.noise_bounds[0]), tuple(self.noise_bounds)))
-        gp = GaussianProcessRegressor(kernel, alpha=1e-10, normalize_y=False, n_restarts_optimizer=self.n_restarts,
-                                      random_state=self.random_state)
-        gp.fit(Z, rs)
-        k = gp.kernel_
-        self.amplitude_ = float(k.k1.k1.constant_value)
-        self.length_scale_ = np.asarray(k.k1.k2.length_scale, dtype=float).reshape(4)
-        self.noise_ = float(k.k2.noise_level)
-        self.log_marginal_likelihood_ = float(gp.log_marginal_likelihood_value_)
+        (self.amplitude_, self.length_scale_, self.amp_coef_, self.noise_,
+         self.log_marginal_likelihood_) = _fit_hyperparameters(Z, rs, self.nu, self.amplitude_model,
+                                                               tuple(self.noise_bounds), self.n_restarts,
+                                                               self.random_state)
         self.X_train_ = Z
         self.y_train_ = rs
         self._factorise()
@@ -249,8 +350,21 @@ class TransitEmulator:
         self.class_counts_ = {c: int(np.sum(lab == c)) for c in CLASSES}
         return self
 
+    def scale_(self, Z) -> np.ndarray:
+        """The amplitude modulation s(z) at unit-box points (..., 4)."""
+        return np.exp(amplitude_basis(Z, self.amplitude_model) @ self.amp_coef_)
+
+    def kernel(self, A, B) -> np.ndarray:
+        """Prior covariance of the GP correction between unit-box points A (n, 4), B (m, 4)."""
+        return (self.amplitude_ * matern(A, B, self.length_scale_, self.nu)
+                * np.outer(self.scale_(A), self.scale_(B)))
+
+    def prior_var(self, Z) -> np.ndarray:
+        """Prior variance of the GP correction at unit-box points (..., 4)."""
+        return self.amplitude_ * self.scale_(Z) ** 2
+
     def _factorise(self):
-        K = self.amplitude_ * matern(self.X_train_, self.X_train_, self.length_scale_, self.nu)
+        K = self.kernel(self.X_train_, self.X_train_)
         K[np.diag_indices_from(K)] += self.noise_ + 1e-10
         self.L_ = np.linalg.cholesky(K)
         self.alpha_ = _cho_solve(self.L_, self.y_train_)
@@ -319,11 +433,11 @@ class TransitEmulator:
         mean = np.empty(len(Z))
         var = np.empty(len(Z)) if return_var else None
         for s in range(0, len(Z), _CHUNK):
-            Ks = self.amplitude_ * matern(Z[s:s + _CHUNK], self.X_train_, self.length_scale_, self.nu)
+            Ks = self.kernel(Z[s:s + _CHUNK], self.X_train_)
             mean[s:s + _CHUNK] = Ks @ self.alpha_
             if return_var:
                 v = _tri_solve(self.L_, Ks.T)
-                var[s:s + _CHUNK] = np.maximum(self.amplitude_ - np.sum(v * v, 0), 0.0)
+                var[s:s + _CHUNK] = np.maximum(self.prior_var(Z[s:s + _CHUNK]) - np.sum(v * v, 0), 0.0)
         return mean, var
 
     def predict(self, X, return_std: bool = False, include_noise: bool = True):
@@ -397,7 +511,7 @@ class TransitEmulator:
 
     # -- fast path -----------------------------------------------------------------
 
-    def tabulate(self, n=(17, 17, 25, 13)):
+    def tabulate(self, n=(33, 33, 25, 13)):
         """Tabulate the GP correction's mean and variance on an n-point grid per feature
         over the box; ``self.table_.predict`` then interpolates it multilinearly."""
         self._check_fitted()
@@ -410,7 +524,7 @@ class TransitEmulator:
 
     # -- persistence ---------------------------------------------------------------
 
-    _ARRAYS = ("box_lo_", "box_hi_", "length_scale_", "X_train_", "y_train_", "L_", "alpha_", "powers_",
+    _ARRAYS = ("box_lo_", "box_hi_", "length_scale_", "amp_coef_", "X_train_", "y_train_", "L_", "alpha_", "powers_",
                "clf_mean_", "clf_scale_", "clf_coef_", "clf_intercept_")
     _SCALARS = ("amplitude_", "noise_", "y_offset_", "log_marginal_likelihood_", "n_train_", "n_failed_")
 
@@ -440,11 +554,15 @@ class TransitEmulator:
             try:
                 params = json.loads(f.attrs["params_json"])
                 params["noise_bounds"] = tuple(params["noise_bounds"])
+                params.setdefault("amplitude_model", "constant")  # files of oracle <= 0.5.0
                 em = cls(**params)
                 for name in cls._SCALARS:
                     v = f.attrs[name]
                     setattr(em, name, int(v) if name.startswith("n_") else float(v))
                 for name in cls._ARRAYS:
+                    if name == "amp_coef_" and name not in f["arrays"]:
+                        em.amp_coef_ = np.zeros(0)
+                        continue
                     setattr(em, name, f["arrays"][name][()])
                 em.classes_ = np.array(json.loads(f.attrs["classes_json"]))
                 em.class_counts_ = json.loads(f.attrs["class_counts_json"])

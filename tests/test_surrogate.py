@@ -226,3 +226,91 @@ def test_sobol_indices_of_a_known_additive_law():
     assert out["log_a_star"]["S1"] == pytest.approx(0.2, abs=0.05)
     assert abs(out["gamma_star"]["ST"]) < 0.03 and abs(out["inv_G_star"]["ST"]) < 0.03
     assert out["R_star"]["S1_lo"] <= out["R_star"]["S1"] <= out["R_star"]["S1_hi"]
+
+
+def test_sobol_indices_over_a_sub_box_in_G_star():
+    """log T* = u_G + u_R, u_G the unit-box coordinate of 1/G*: S1 = 0.5 each over the box;
+    over the half of it nearer G* = inf (u_G in [0, 1/2]) the 1/G* term has a quarter of
+    the variance, S1 = 0.2 and 0.8."""
+    from surrogate.sensitivity import sobol_indices
+
+    U = np.random.default_rng(0).random((120, 4))
+    em0 = TransitEmulator(box=BOX, prior_mean="none")
+    em0.box_lo_, em0.box_hi_ = np.array(BOX[0], float), np.array(BOX[1], float)
+    X = em0.groups_from_unit(U)
+    em = TransitEmulator(box=BOX, prior_mean="none", n_restarts=0).fit(X, np.exp(U[:, 0] + U[:, 1]))
+    G_half = 1.0 / (BOX[0][0] + 0.5 * (BOX[1][0] - BOX[0][0]))
+    full = sobol_indices(em, n_base=256, n_draws=20)["indices"]
+    sub = sobol_indices(em, n_base=256, n_draws=20, G_star_min=G_half)
+    assert full["inv_G_star"]["S1"] == pytest.approx(0.5, abs=0.05)
+    assert sub["indices"]["inv_G_star"]["S1"] == pytest.approx(0.2, abs=0.05)
+    assert sub["indices"]["R_star"]["S1"] == pytest.approx(0.8, abs=0.05) and sub["G_star_min"] == G_half
+    with pytest.raises(ValueError, match="positive"):
+        sobol_indices(em, n_base=64, n_draws=5, G_star_min=-1.0)
+
+
+@pytest.mark.parametrize("nu", [0.5, 1.5, 2.5])
+def test_marginal_likelihood_gradient_matches_finite_differences(nu):
+    from surrogate.transit import _neg_log_marginal, amplitude_basis
+
+    rng = np.random.default_rng(1)
+    Z = rng.random((30, 4))
+    y = np.sin(3 * Z[:, 0]) + Z[:, 1] ** 2
+    P, D2 = amplitude_basis(Z, "quadratic"), np.moveaxis((Z[:, None] - Z[None]) ** 2, -1, 0)
+    th = np.concatenate([[0.1], np.log([0.5, 0.7, 1.2, 2.0]), rng.normal(0, 0.3, P.shape[1]), [math.log(1e-3)]])
+    f, g = _neg_log_marginal(th, D2, y, P, nu)
+    h = 1e-6
+    fd = np.array([(_neg_log_marginal(th + e, D2, y, P, nu)[0] - _neg_log_marginal(th - e, D2, y, P, nu)[0]) / (2 * h)
+                   for e in np.eye(len(th)) * h])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_input_dependent_amplitude_gives_tight_bands_where_the_law_is_smooth():
+    """A correction of ~0.1 % over most of the box and tens of per cent in one corner
+    (as next to the snap boundary): the quadratic amplitude model keeps its 95 % band
+    honest in the corner and far narrower elsewhere; the stationary kernel cannot."""
+    def law(X):
+        F = (features(X) - BOX[0]) / (np.asarray(BOX[1]) - BOX[0])
+        corner = np.exp(8 * (F[:, 0] + F[:, 1] - 2))  # 1 at (1/G*, R*) = (max, max), 3e-4 at the other end
+        return eq21(*X[:, :3].T) * np.exp(0.001 * np.sin(4 * F[:, 2]) + 0.4 * corner * np.sin(9 * F[:, 0] + 7 * F[:, 1]))
+
+    X = design(256, 2)
+    Xt = design(300, 11, "lhs")
+    T, Tt = law(X), law(Xt)
+    F = (features(Xt) - BOX[0]) / (np.asarray(BOX[1]) - BOX[0])
+    smooth, rough = F[:, 0] + F[:, 1] < 0.8, F[:, 0] + F[:, 1] > 1.5
+    out = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExtrapolationWarning)
+        for model in ("constant", "quadratic"):
+            em = TransitEmulator(n_restarts=1, box=BOX, amplitude_model=model).fit(X, T)
+            m, s = em.predict_log(Xt, return_std=True)
+            z = np.abs(m - np.log(Tt)) / s
+            out[model] = dict(cover=np.mean(z < 1.96), sd_smooth=np.median(s[smooth]), sd_corner=np.median(s[rough]),
+                              lml=em.log_marginal_likelihood_)
+    q, c = out["quadratic"], out["constant"]
+    assert q["lml"] > c["lml"]
+    assert 0.85 <= q["cover"] <= 1.0
+    assert q["sd_smooth"] < 0.2 * c["sd_smooth"]  # the stationary band is as wide everywhere as the corner needs
+    assert q["sd_corner"] > 4 * q["sd_smooth"]  # measured 6x; the stationary kernel's ratio is 1.07
+
+
+def test_emulator_files_of_0_5_load_as_the_stationary_kernel(fitted, tmp_path):
+    """Files written before the amplitude model existed lack ``amp_coef_`` and the
+    parameter; they load as ``amplitude_model="constant"`` and predict as before."""
+    import h5py
+    import json
+
+    X, T, st = fitted[1:]
+    em = TransitEmulator(n_restarts=0, box=BOX, amplitude_model="constant").fit(X, T, st)
+    path = tmp_path / "old.h5"
+    em.save(path)
+    with h5py.File(path, "r+") as f:
+        del f["arrays/amp_coef_"]
+        params = json.loads(f.attrs["params_json"])
+        del params["amplitude_model"]
+        f.attrs["params_json"] = json.dumps(params)
+    back = TransitEmulator.load(path)
+    assert back.amplitude_model == "constant" and back.amp_coef_.shape == (0,)
+    Xq = design(32, 5, "lhs")
+    np.testing.assert_array_equal(em.predict_log(Xq, True), back.predict_log(Xq, True))
