@@ -16,7 +16,7 @@ What each segment does:
   segment pressure then rises, by a factor drawn from 2–4 (Huang 2001: +100–300 %). A cell
   that is still blocked is retained: it counts as sequestered and gets no transit time;
 - a cell that passes takes the surrogate's T (log-normal around its median, with the
-  surrogate's σ). Any γ* above the trained 0.7 is clipped, and the share of such clipped
+  surrogate's σ). Any γ* above the surrogate's trained box (0.7 for the shipped one) is clipped, and the share of such clipped
   segments is reported.
 """
 
@@ -90,11 +90,14 @@ def simulate(sur, level, n_cells, rng):
     T = np.full(total, RBC_SEGMENT_S)
     deform = ~wide & ~retained
     Gs, mus = G[cell[deform]], mu[cell[deform]]
-    Rs = np.clip(R[deform] / R_CELL, 0.5, 0.8)  # R* < 0.5 passing (pressure high enough) is clipped: stated
+    # the surrogate's trained box (features 1/G*, R*, log a*, γ*): queries outside it are clipped to its edge
+    lo, hi = sur.box_lo_, sur.box_hi_
+    Rs = np.clip(R[deform] / R_CELL, lo[1], hi[1])  # R* below the box (pressure high enough) is clipped: stated
     gstar = GAMMA * 1e-6 / (dP[deform] * R[deform] * 1e-6)
-    clipped = float(np.mean((gstar > 0.7) | (R[deform] / R_CELL < 0.5))) if deform.any() else 0.0
-    X = np.stack([Gs / dP[deform], Rs, np.clip(a[deform] / R_CELL, 1.0, 50.0), np.clip(gstar, 0.05, 0.7)], axis=-1)
-    X[:, 0] = np.maximum(X[:, 0], 2.0)  # 1/G* ≤ 0.5
+    clipped = float(np.mean((gstar > hi[3]) | (R[deform] / R_CELL < lo[1]))) if deform.any() else 0.0
+    X = np.stack([Gs / dP[deform], Rs, np.clip(a[deform] / R_CELL, np.exp(lo[2]), np.exp(hi[2])),
+                  np.clip(gstar, lo[3], hi[3])], axis=-1)
+    X[:, 0] = np.maximum(X[:, 0], 1.0 / hi[0])  # 1/G* within the box
     Ts, sd = sur.table_.predict(X, return_std=True)
     s_log = np.sqrt(np.log1p((sd / Ts) ** 2))
     T[deform] = Ts * np.exp(s_log * rng.standard_normal(deform.sum())) * mus / dP[deform]
@@ -147,7 +150,8 @@ def main():
           f"{args.cells} cells per fMLP level, seed {args.seed}; assumptions in the script's ASSUMPTIONS block.", ""]
     md += [f"- {ln}" for ln in lines]
     md += ["", "Read with care: at the physiological segment pressure (~10 Pa) most deforming segments have "
-           "γ* = γ/(ΔP R_min) above the surrogate's trained 0.7 (or R* below 0.5 after the pressure rise). "
+           f"γ* = γ/(ΔP R_min) above the surrogate's trained {sur.box_hi_[3]:g} (or R* below {sur.box_lo_[1]:g} "
+           "after the pressure rise). "
            "They are clipped to the box edge, which shortens their T, so the times and ratios are lower "
            "bounds for those segments. Extending the training box to γ* ≈ 2 is the next FE campaign this "
            "example needs.", "", "![network](network_monte_carlo.png)", ""]
