@@ -171,3 +171,44 @@ def test_calibrate_cli_writes_its_outputs(emulator, tmp_path, capsys):
     assert "fold_G" in s["levels"][1] and s["mcmc"]["tau"]
     for f in ("posterior.h5", "summary.json", "corner.png", "predictive.png"):
         assert (out / f).exists()
+
+
+def test_refine_points_map_posterior_draws_to_emulator_inputs(emulator):
+    from inference.data import CurveData
+    from inference.refine import refine_points
+
+    curves = CurveData(np.array([0.0]), [np.linspace(0.01, 0.5, 10)], [np.linspace(1e-10, 5e-10, 10)],
+                       np.array([0.03]), [], "synthetic")
+    model = IndentModel(emulator, "free", [0.0], dict(median=31e-6, log_sd=0.3), curves=curves)
+    samples = np.log(np.array([[185.0, 30.8, 31e-6], [600.0, 100.0, 40e-6], [1350.0, 225.0, 50e-6]]))
+    pts = refine_points(model, samples, 2, seed=0)
+    assert len(pts) == 2 and set(pts[0]) == {"lam_V_over_R", "gamma_over_GR"}
+    want = {tuple(np.round(model.groups(*model.unpack(s[None]))[0, 0], 12)) for s in samples}
+    assert all((round(p["lam_V_over_R"], 12), round(p["gamma_over_GR"], 12)) in want for p in pts)
+    assert len({tuple(p.values()) for p in pts}) == 2  # distinct draws
+    with pytest.raises(ValueError, match="n must be"):
+        refine_points(model, samples, 4)
+    with pytest.raises(ValueError, match="shape"):
+        refine_points(model, samples[:, :2], 1)
+
+
+def test_refined_emulator_is_closer_to_the_oracle_where_it_was_refined(tmp_path):
+    """Two FE runs added to the shipped indentation training store: the refitted emulator
+    (same parameters and box) is closer to them than the shipped one. It does not
+    interpolate them exactly: the shape is truncated to 16 principal components and each
+    GP has a noise term (measured: 0.30 → 0.19 % and 0.12 → 0.10 % RMS of the peak)."""
+    from inference.refine import refined_emulator
+    from oracle.store import SampleStore
+
+    shipped = IndentEmulator.load("data/indent_emulator.h5")
+    pts = [dict(lam_V_over_R=0.2, gamma_over_GR=0.03), dict(lam_V_over_R=0.23, gamma_over_GR=0.045)]
+    store = tmp_path / "refine.h5"
+    em, summary = refined_emulator(shipped, "data/indent_train.h5", pts, str(store), workers=1)
+    assert summary.by_status == {"ok": 2} and em.n_train_ == shipped.n_train_ + 2
+    with SampleStore(store) as st:
+        assert len(st) == 2
+    X, F, *_ = IndentEmulator.curves_from_store(str(store))
+    err_new = np.sqrt(np.mean((em.predict(X) - F) ** 2, 1)) / F.max(1)
+    err_old = np.sqrt(np.mean((shipped.predict(X) - F) ** 2, 1)) / F.max(1)
+    assert np.all(err_new < err_old) and np.all(err_new < 2.5e-3)
+    np.testing.assert_allclose(em.box_lo_, shipped.box_lo_) and np.testing.assert_allclose(em.box_hi_, shipped.box_hi_)
