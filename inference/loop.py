@@ -409,6 +409,21 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
                str(sol.message), J_all, r_all)
 
 
+def _refit_summary(fe, f, base, cand, alpha, moved_by_profile: bool = False) -> dict:
+    """A refit's report entry: its fit summary, ΔAIC against the base fit with the se of
+    the pointwise χ² differences, the Laplace Bayes factor and whether it explains the data."""
+    d_i = base.resid**2 - f.resid**2
+    n = len(d_i)
+    dAIC = float(np.sum(d_i) - 2.0)
+    se = float(math.sqrt(n * np.var(d_i))) if n > 1 else float("nan")
+    summ = _fit_summary(fe, f)
+    summ.update(effect=cand.name, label=cand.label, delta_aic=dAIC, delta_aic_se=se,
+                log_bayes_factor=f.log_evidence - base.log_evidence, explains=bool(f.p_value >= alpha and dAIC > 0))
+    if moved_by_profile:
+        summ["moved_by_profile"] = True
+    return summ
+
+
 def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float = 0.95,
                      offsets=(1.0, 2.0, 3.5, 6.0)) -> dict:
     """Profile-likelihood interval of one parameter of a fit: the values θ at which the
@@ -417,7 +432,8 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     Laplace sd until the rise passes the threshold, then interpolates linearly in the
     signed root of the rise; a side that reaches its bound first is reported at the bound
     (``lo_at_bound``/``hi_at_bound``). A conditional fit below the MAP means the MAP was a
-    local minimum: ``better_fit`` is then True and the interval, measured from the MAP,
+    local minimum: ``better_fit`` is then True, ``best_x`` holds the parameters of the
+    lowest conditional fit (to refit from), and the interval, measured from the MAP,
     should not be trusted. About 2 × len(offsets) conditional fits at most."""
     m, _, _, sd = f.interval(name, level)
     lo_b, hi_b = prior.bounds[name]
@@ -425,6 +441,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     crit = float(stats.chi2.ppf(level, 1))
     total0 = f.chi2 + f.prior_chi2
     seen = [(m, total0)]
+    best_x, best_tot = f.x, total0
     ends = {}
     for side, bound in ((-1, lo_b), (+1, hi_b)):
         x_prev, prev = f.x, (m, 0.0)
@@ -434,6 +451,8 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
             g = fit(fwd, prior, x0=x_prev, fixed={name: th})
             tot = g.chi2 + g.prior_chi2
             seen.append((th, tot))
+            if tot < best_tot:
+                best_x, best_tot = g.x, tot
             rise = tot - total0
             if rise >= crit:
                 r0, r1 = math.sqrt(max(prev[1], 0.0)), math.sqrt(rise)
@@ -446,7 +465,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     best = min(t for _, t in seen)
     return dict(name=name, estimate=float(m), lo=float(ends[-1][0]), hi=float(ends[+1][0]),
                 lo_at_bound=bool(ends[-1][1]), hi_at_bound=bool(ends[+1][1]), level=level, threshold=crit,
-                better_fit=bool(best < total0 - 1e-6), laplace_sd=float(sd),
+                better_fit=bool(best < total0 - 1e-6), best_x=[float(v) for v in best_x], laplace_sd=float(sd),
                 points=[dict(value=float(v), delta_chi2=float(t - total0)) for v, t in sorted(seen)])
 
 
@@ -596,13 +615,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             # a local minimum worse than the null: restart from the base fit itself
             f0 = fit(fe, prior, x0=np.concatenate([base.x, [0.0]]))
             f = f0 if f0.chi2 + f0.prior_chi2 < f.chi2 + f.prior_chi2 else f
-        d_i = base.resid**2 - f.resid**2
-        n = len(d_i)
-        dAIC = float(np.sum(d_i) - 2.0)
-        se = float(math.sqrt(n * np.var(d_i))) if n > 1 else float("nan")
-        summ = _fit_summary(fe, f)
-        summ.update(effect=cand.name, label=cand.label, delta_aic=dAIC, delta_aic_se=se,
-                    log_bayes_factor=f.log_evidence - base.log_evidence, explains=bool(f.p_value >= alpha and dAIC > 0))
+        summ = _refit_summary(fe, f, base, cand, alpha)
         report["refits"].append(summ)
         fits[cand.name] = (fe, f)
         if summ["explains"] and (best is None or f.chi2 < best["chi2"]):
@@ -613,6 +626,21 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         fe, f = fits[best["effect"]]
         say(f"profile likelihood of {best['effect']}")
         pr = profile_interval(fe, prior, f, best["effect"])
+        for _ in range(2):
+            # a conditional fit below the MAP: the refit had stopped in a local minimum;
+            # move to the better point, refit everything from there and profile again
+            if not pr["better_fit"]:
+                break
+            g = fit(fe, prior, x0=np.asarray(pr["best_x"]))
+            if g.chi2 + g.prior_chi2 >= f.chi2 + f.prior_chi2 - 1e-9:
+                break
+            say(f"the profile found a better fit (χ² {g.chi2 + g.prior_chi2:.4g} < {f.chi2 + f.prior_chi2:.4g}): "
+                "refitting from it")
+            f = g
+            i = report["refits"].index(best)
+            best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
+            report["refits"][i] = best
+            pr = profile_interval(fe, prior, f, best["effect"])
         best["profile"] = pr
         best["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
     for fe, _ in fits.values():

@@ -32,21 +32,24 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
     name = str(rng.choice([c.name for c in LIBRARY]))
     truth = SIZES[name]
+    seed = int(rng.integers(1 << 30))
+    case = f"{name} = {truth}, noise seed {seed}"  # in every message: a failure can be rerun
     data = synthetic_aspiration(mu=MU, effects=_effects(name, truth), resolution="coarse", heldout=(240.0,), n_times=N_T,
-                                seed=int(rng.integers(1 << 30)))
+                                seed=seed)
     rep = run_loop(data, resolution="coarse")
-    assert rep["misfit"]["flagged"], name
-    assert rep["candidates"][0]["effect"] == name
-    assert rep["chosen"] == name
+    assert rep["misfit"]["flagged"], case
+    assert rep["candidates"][0]["effect"] == name, case
+    assert rep["chosen"] == name, case
     after = rep["after"]
-    assert after["chi2_dof"] <= 1.5
+    assert after["chi2_dof"] <= 1.5, case
     p = after["params"][name]
-    assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"]
+    assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"], case
     # the chosen effect's interval is its profile likelihood's (the Laplace one was too
-    # narrow along the effect's ridge with γ and μ: b = 0.279 [0.260, 0.297] for 0.3)
+    # narrow along the effect's ridge with γ and μ: b = 0.279 [0.260, 0.297] for 0.3); a
+    # profile that finds a better fit than the refit's moves the fit there and profiles again
     prof = after["profile"]
-    assert prof["lo"] <= p["median"] <= prof["hi"] and not prof["better_fit"]
-    assert p["lo95_profile"] <= truth <= p["hi95_profile"], (name, truth, prof)
+    assert prof["lo"] <= p["median"] <= prof["hi"] and not prof["better_fit"], (case, p, prof)
+    assert p["lo95_profile"] <= truth <= p["hi95_profile"], (case, p, prof)
 
 
 def test_base_model_data_give_no_misfit_and_no_effect():
