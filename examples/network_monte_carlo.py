@@ -16,8 +16,8 @@ What each segment does:
   segment pressure then rises, by a factor drawn from 2–4 (Huang 2001: +100–300 %). A cell
   that is still blocked is retained: it counts as sequestered and gets no transit time;
 - a cell that passes takes the surrogate's T (log-normal around its median, with the
-  surrogate's σ). Any γ* above the surrogate's trained box (0.7 for the shipped one) is clipped, and the share of such clipped
-  segments is reported.
+  surrogate's σ). Any γ* above the surrogate's trained box (0.7 for the shipped one) is
+  clipped, and the share of such clipped segments is reported.
 """
 
 from __future__ import annotations
