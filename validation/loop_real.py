@@ -124,9 +124,13 @@ def main():
         r["entry_rate_per_s"] = float((r["dP"] - dPc) / (6.0 * r["measured"] * (1 - Rp / Rc)))
         lines.append(f"| {r['dP']:g} | {r['measured']:g} ± {r['sigma']:g} | {r['entry_rate_per_s']:.2g} | {r['role']} | "
                      f"{r['mu_app']:.3g} | {how} |")
-    lines += ["", "The calibrated Maxwell cell (λ = 1/6 s) has G = 189 Pa: at ΔP ≫ G it has no elastic equilibrium "
-              "in the mouth and jumps in (μ_app → 0); at 98 Pa it flows in with μ_app ≈ μ. Either way it misses the "
-              "measured 50–500 Pa·s by one to seven orders of magnitude and cannot make μ_app fall with pressure "
+    high = [r["mu_app"] for r in paper_rows if r["dP"] > 2 * ind["G"]]
+    gap = [math.log10(r["measured"] / r["mu_app"]) for r in paper_rows if r["mu_app"] > 0]
+    lines += ["", f"The calibrated Maxwell cell (λ = 1/6 s) has G = {ind['G']:.3g} Pa. At ΔP ≫ G it is pulled in "
+              "almost at once, far above its modulus"
+              + (f" (μ_app {min(high):.2g}–{max(high):.2g} Pa·s by the m = 6 relation)" if high else "")
+              + "; at 98 Pa it flows in with μ_app ≈ μ. Either way it misses the measured 50–500 Pa·s by "
+              f"{min(gap):.1f} to {max(gap):.1f} orders of magnitude and cannot make μ_app fall with pressure "
               "from a finite value.", ""]
     for case, rep in cases.items():
         title = {"indentation_prior": "2. Loop with the indentation posterior of μ as prior (at ~5 s⁻¹)",
