@@ -80,9 +80,9 @@ def calibrate(data, model_kind: str, out, emulator=None, tensions=None, nwalkers
     model = IndentModel(em, model_kind, levels, prior, stiffness=stiff, curves=curves)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    fp = posterior_fingerprint(model, emulator or DEFAULT_EMULATOR, data, tensions or DEFAULT_TENSIONS, nwalkers, seed)
     res = run(model, str(out / "posterior.h5"), nwalkers=nwalkers, max_steps=max_steps, check_every=check_every,
-              seed=seed, fingerprint=_fingerprint(model, emulator or DEFAULT_EMULATOR, data, tensions or DEFAULT_TENSIONS,
-                                                  nwalkers, seed))
+              seed=seed, fingerprint=fp)
     s = summarise(model, res)
     s["data_notes"] = dict(stiffness=getattr(stiff, "notes", None), curves=getattr(curves, "notes", None))
     _write_physical(out / "posterior.h5", model, res)
@@ -95,7 +95,7 @@ def calibrate(data, model_kind: str, out, emulator=None, tensions=None, nwalkers
     return s
 
 
-def _fingerprint(model, *parts) -> str:
+def posterior_fingerprint(model, *parts) -> str:
     """What a posterior depends on: the model's description and the bytes of the emulator
     and data files (a chain resumes only if all are unchanged)."""
     import hashlib

@@ -462,10 +462,9 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
             x_prev, prev = g.x, (th, rise)
             if th == bound:  # the side reached its bound below the threshold
                 break
-    best = min(t for _, t in seen)
     return dict(name=name, estimate=float(m), lo=float(ends[-1][0]), hi=float(ends[+1][0]),
                 lo_at_bound=bool(ends[-1][1]), hi_at_bound=bool(ends[+1][1]), level=level, threshold=crit,
-                better_fit=bool(best < total0 - 1e-6), best_x=[float(v) for v in best_x], laplace_sd=float(sd),
+                better_fit=bool(best_tot < total0 - 1e-6), best_x=[float(v) for v in best_x], laplace_sd=float(sd),
                 points=[dict(value=float(v), delta_chi2=float(t - total0)) for v, t in sorted(seen)])
 
 

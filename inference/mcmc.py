@@ -93,7 +93,7 @@ def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_ever
     rng = np.random.default_rng(seed)
     backend = _buffered_backend(path, name)
     resume = os.path.exists(path) and _has_chain(backend, nwalkers, model.ndim)
-    if resume and _fingerprint(backend) != fingerprint:
+    if resume and _stored_fingerprint(backend) != fingerprint:
         warnings.warn(f"{path}: the chain there was made by another model, emulator or data set "
                       "(fingerprint differs); starting afresh", RuntimeWarning)
         resume = False
@@ -169,7 +169,8 @@ def _buffered_backend(path, name):
     return BufferedHDFBackend(path, name=name)
 
 
-def _fingerprint(backend) -> str:
+def _stored_fingerprint(backend) -> str:
+    """The fingerprint a backend's chain was made with ('' if none)."""
     try:
         with backend.open() as f:
             v = f[backend.name].attrs.get("fingerprint", "")

@@ -173,9 +173,11 @@ def _neg_log_marginal(theta, D2, y, P, nu):
         e = np.exp(-t)
         k0 = (1.0 + t) * e
         dk = 3.0 * e
-    else:  # 0.5
+    elif nu == 0.5:
         k0 = np.exp(-r)
         dk = np.where(r > 0, k0 / np.maximum(r, 1e-300), 0.0)
+    else:
+        raise SurrogateError(f"nu must be 0.5, 1.5 or 2.5, got {nu}")
     sv = np.exp(P @ c)
     S = np.outer(sv, sv)
     K = amp * k0 * S
@@ -303,8 +305,7 @@ class TransitEmulator:
         store statuses ('passed', 'blocked', 'failed'; default all passed). Failed runs
         are left out and counted in ``n_failed_``. ``keep_hyperparameters``: condition on
         the new data with the fitted kernel (no optimisation; for cheap updates)."""
-        if self.nu not in (0.5, 1.5, 2.5):
-            raise SurrogateError(f"nu must be 0.5, 1.5 or 2.5, got {self.nu}")
+        matern(np.zeros((1, 4)), np.zeros((1, 4)), np.ones(4), self.nu)  # validates nu
         amplitude_basis(np.zeros((1, 4)), self.amplitude_model)  # validates the model name
         X = as_groups(X)
         if X.ndim != 2:

@@ -90,8 +90,8 @@ def main():
     sob = sobol_indices(em, n_base=512, n_draws=200, G_star_min=8.0)
     sob4 = sobol_indices(em, n_base=512, n_draws=200, G_star_min=4.0)
     # the amplitude modulation over the box, and the stationary kernel on the same data
-    prior_sd_q = np.sqrt(em.prior_var(rng.random((20000, 4)))).tolist()
-    prior_sd_q = [float(np.quantile(prior_sd_q, q)) for q in (0.05, 0.5, 0.95, 1.0)]
+    prior_sd = np.sqrt(em.prior_var(rng.random((20000, 4))))
+    prior_sd_q = [float(q) for q in np.quantile(prior_sd, (0.05, 0.5, 0.95, 1.0))]
     noise_at_bound = bool(em.noise_ <= 1.0001 * em.noise_bounds[0])
     st_em = TransitEmulator(n_restarts=args.restarts, box=box, amplitude_model="constant").fit(X, T, st)
     st_v = validate(st_em, Xt, Tt, stt)

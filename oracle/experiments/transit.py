@@ -176,14 +176,14 @@ def run_transit(
     snap-through", so it is never mistaken for a creeping passage (the surrogate's
     ``snap`` outcome: T* below its threshold)."""
     t_wall = time.perf_counter()
-    given = params if isinstance(params, TransitGroups) else None
-    if given is not None:
-        params = transit_to_si(given)
-    groups = si_to_transit(params)  # validates the ranges
-    if given is not None:
+    if isinstance(params, TransitGroups):
         # report the groups as given: the SI round trip can move a group by one ulp, and a
         # record keyed by the moved value would not be found under the campaign's key
-        groups = given
+        groups = params
+        params = transit_to_si(groups)
+        si_to_transit(params)  # validates the ranges
+    else:
+        groups = si_to_transit(params)  # validates the ranges
     res = resolution if isinstance(resolution, Resolution) else Resolution.named(resolution)
     check_rate(objective_rate)  # the Newtonian path builds no Maxwell law to check it
     L = params.R_cell
