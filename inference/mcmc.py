@@ -1,11 +1,22 @@
 """emcee runs with an HDF5 backend (resumable), a convergence gate, and burn-in and
 thinning derived from the integrated autocorrelation time τ.
 
-Gate (emcee's own recommendation): the chain is at least ``factor`` (50) × max τ long
-and τ changed by less than ``rtol`` (1 %) between the last two checks. A run samples in
+Gate (emcee's recommendation): the chain is at least ``factor`` (50) × max τ long and τ
+changed by less than ``rtol`` (5 %) between the last two checks. Why 5 % and not the 1 % of
+emcee's tutorial, which checks every 100 steps: with checks 500 steps apart, the estimates
+of τ on the nine-parameter free model (32 walkers) differ by 1–4 % from one check to the
+next long after the chain passed 50 τ. That is the estimator's own noise. A 1 % gate waited
+for a lucky pair: 15 500 steps where 50 τ is 2 500. A τ that is still growing because the
+walkers are still spreading out changes by more than 5 % per check, and it fails this gate. A run samples in
 chunks of ``check_every`` steps until the gate passes or ``max_steps`` is reached; an
 unconverged result says so (``converged = False``) and everything downstream repeats it.
 Burn-in = 2 max τ, thinning = max(1, min τ / 2).
+
+Moves: differential evolution (``"de"``, the default: emcee's ``DEMove`` 80 % and
+``DESnookerMove`` 20 %) or emcee's stretch move (``"stretch"``). On the nine-parameter
+free model the stretch move's max τ was 149 steps and DE's 50, so DE converges in about a
+third of the steps; on the three-parameter paper model both are similar. The move is part
+of what a stored chain was made with: a chain made with another move restarts.
 """
 
 from __future__ import annotations
@@ -17,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-def convergence_gate(tau_history: list, n_steps: int, factor: float = 50.0, rtol: float = 0.01) -> tuple[bool, str]:
+def convergence_gate(tau_history: list, n_steps: int, factor: float = 50.0, rtol: float = 0.05) -> tuple[bool, str]:
     """(passed, why) from the τ estimates at the checks so far and the chain length."""
     if not tau_history:
         return False, "no autocorrelation estimate yet"
@@ -78,18 +89,34 @@ def _start(model, nwalkers, rng):
     return p
 
 
+MOVES = ("de", "stretch")
+
+
+def _moves(kind: str):
+    import emcee
+
+    if kind == "de":
+        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    if kind == "stretch":
+        return None  # emcee's default StretchMove
+    raise ValueError(f"unknown moves {kind!r}; choose one of {MOVES}")
+
+
 def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_every: int = 1000, seed: int = 0,
-        factor: float = 50.0, rtol: float = 0.01, name: str = "mcmc", progress: bool = False,
-        fingerprint: str = "") -> MCMCResult:
+        factor: float = 50.0, rtol: float = 0.05, name: str = "mcmc", progress: bool = False,
+        fingerprint: str = "", moves: str = "de") -> MCMCResult:
     """Sample ``model.log_prob`` (vectorised) with emcee into the HDF5 backend at ``path``
     (group ``name``). If the backend already holds a chain of the same shape and the same
     ``fingerprint`` (what made the posterior: model, emulator, data), the run continues
     from its last state (resume after a restart); a chain with another fingerprint is
-    discarded and the run starts afresh, with a warning."""
+    discarded and the run starts afresh, with a warning. ``moves``: ``"de"`` or
+    ``"stretch"`` (see the module docstring); it joins the fingerprint."""
     import warnings
 
     import emcee
 
+    move_list = _moves(moves)
+    fingerprint = f"{fingerprint}|moves={moves}"
     rng = np.random.default_rng(seed)
     backend = _buffered_backend(path, name)
     resume = os.path.exists(path) and _has_chain(backend, nwalkers, model.ndim)
@@ -101,7 +128,8 @@ def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_ever
         backend.reset(nwalkers, model.ndim)
         with backend.open("a") as f:
             f[backend.name].attrs["fingerprint"] = fingerprint
-    sampler = emcee.EnsembleSampler(nwalkers, model.ndim, model.log_prob, vectorize=True, backend=backend)
+    sampler = emcee.EnsembleSampler(nwalkers, model.ndim, model.log_prob, vectorize=True, backend=backend,
+                                    moves=move_list)
     sampler._random = np.random.mtrand.RandomState(seed + backend.iteration)
     taus = []
     state = None if resume else _start(model, nwalkers, rng)

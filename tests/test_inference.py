@@ -95,6 +95,7 @@ def test_convergence_gate_refuses_short_chains():
     assert not convergence_gate([np.array([40.0, 30.0])], 1000)[0]  # 1000 < 50 x 40
     assert not convergence_gate([np.array([10.0, 9.0])], 1000)[0]  # one estimate only
     assert not convergence_gate([np.array([9.0, 9.0]), np.array([10.0, 9.0])], 1000)[0]  # 10 % change
+    assert convergence_gate([np.array([9.8, 9.0]), np.array([10.0, 9.0])], 1000)[0]  # 2 %: the estimator's noise
     ok, why = convergence_gate([np.array([10.0, 9.0]), np.array([10.05, 9.0])], 1000)
     assert ok and "stable" in why
 
@@ -131,6 +132,13 @@ def test_paper_model_recovers_G_and_a_short_chain_is_flagged(emulator, tmp_path)
     assert other.n_steps == 100
     assert run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=150, check_every=50, seed=1,
                fingerprint="another emulator").n_steps == 150
+    # the move is part of what made the chain: a stretch-move chain is not continued with DE
+    with pytest.warns(RuntimeWarning, match="fingerprint differs"):
+        st = run(m, str(tmp_path / "s.h5"), nwalkers=16, max_steps=100, check_every=50, seed=1,
+                 fingerprint="another emulator", moves="stretch")
+    assert st.n_steps == 100
+    with pytest.raises(ValueError, match="unknown moves"):
+        run(m, str(tmp_path / "x.h5"), nwalkers=16, max_steps=10, moves="gibbs")
 
 
 def test_free_model_recovers_parameters_from_force_curves(emulator):
