@@ -83,9 +83,14 @@ def _start(model, nwalkers, rng):
             best = r.x
     if not np.isfinite(f(best)):
         raise RuntimeError("no starting point with finite posterior density (data outside the emulator's box?)")
+    # distinct walkers: the snooker move divides by the distance between two of them
+    # (two walkers on the same point give a NaN proposal)
     p = best + 1e-3 * rng.standard_normal((nwalkers, len(best)))
-    bad = ~np.isfinite(model.log_prob(p))
-    p[bad] = best
+    for scale in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
+        bad = ~np.isfinite(model.log_prob(p))
+        if not bad.any():
+            break
+        p[bad] = best + scale * rng.standard_normal((int(bad.sum()), len(best)))
     return p
 
 

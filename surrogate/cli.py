@@ -117,7 +117,8 @@ def cmd_learn(args, emit, CLIError):
     out = run_learning(args.store, budget=args.budget, batch=args.batch, resolution=args.resolution,
                        workers=args.workers, scheduler=args.scheduler, surrogate_out=args.surrogate,
                        n_candidates=args.candidates, target_p95=args.target_p95, seed=args.seed,
-                       progress=not args.json, also=args.also or ())
+                       progress=not args.json, also=args.also or (), refit_every=args.refit_every,
+                       gamma_feature=args.gamma_feature)
     emit(out, args.json, [f"{args.store}: {out['new_runs']} new runs in {out['iterations']} batches "
                           f"({out['stopped_by']}); integrated variance {out['integrated_variance']:.3g}"])
     return 0
@@ -179,6 +180,9 @@ def add_parsers(sub, wrap, _float):
     pl.add_argument("--target-p95", type=float, default=None,
                     help="also stop when the predicted 95th-percentile relative error falls below this")
     pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--refit-every", type=int, default=1, help="re-optimise the kernel every this many batches")
+    pl.add_argument("--gamma-feature", default="gamma_star", choices=["gamma_star", "log_laplace_ratio"],
+                    help="the surrogate's fourth feature (log_laplace_ratio for the wide surrogate, gamma* <= 2.5)")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(func=wrap(cmd_learn))
 

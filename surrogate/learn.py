@@ -328,9 +328,11 @@ class OuterLoop:
 def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "default", workers: int | None = None,
                  scheduler=None, surrogate_out: str | None = None, n_candidates: int = 2000,
                  target_p95: float | None = None, seed: int = 0, progress: bool = True, refit_every: int = 1,
-                 also=()) -> dict:
+                 also=(), gamma_feature: str = "gamma_star") -> dict:
     """``transit learn``: fit on the store (and the read-only stores ``also``), then add
-    up to ``budget`` runs in batches to ``store``."""
+    up to ``budget`` runs in batches to ``store``. ``gamma_feature``: the emulator's fourth
+    feature (:class:`surrogate.transit.TransitEmulator`); with ``"gamma_star"`` the box is
+    the shipped design box, otherwise the training range of the data so far."""
     import os
     import sys
 
@@ -352,7 +354,9 @@ def run_learning(store: str, budget: int, batch: int = 4, resolution: str = "def
     X, T, status = concat_training_data(parts)
     state = LoopState(X, T, np.asarray(status).astype("<U16"))
     loop = OuterLoop(IntegratedVarianceReduction(n_candidates=n_candidates, seed=seed),
-                     EmulatorUpdater(TransitEmulator(box=shipped_box(), n_restarts=1, random_state=seed), refit_every),
+                     EmulatorUpdater(TransitEmulator(box=shipped_box() if gamma_feature == "gamma_star" else None,
+                                                     n_restarts=1, random_state=seed, gamma_feature=gamma_feature),
+                                     refit_every),
                      CampaignOracle(store, resolution, workers or batch, scheduler), state, batch)
     if progress:
         loop.iteration_end_event.append(lambda lp, st: sys.stderr.write(

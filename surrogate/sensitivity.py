@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .transit import FEATURES, TransitEmulator, prior_log_mean
+from .transit import TransitEmulator, prior_log_mean
 
 
 def _indices(fA, fB, fAB):
@@ -93,7 +93,7 @@ def sobol_indices(em: TransitEmulator, n_base: int = 512, n_draws: int = 200, se
     p_creep = em._proba_z(np.clip(Z[: 2 * n_base], 0, 1))[:, 2]
     out = dict(n_base=n_base, n_draws=n_draws, evaluations=len(mean), creep_fraction=float(np.mean(p_creep > 0.5)),
                G_star_min=G_star_min, indices={})
-    for i, name in enumerate(FEATURES):
+    for i, name in enumerate(em.feature_names_):
         out["indices"][name] = dict(
             S1=float(S1_hat[i]), S1_lo=float(np.percentile(S1_d[:, i], 2.5)), S1_hi=float(np.percentile(S1_d[:, i], 97.5)),
             ST=float(ST_hat[i]), ST_lo=float(np.percentile(ST_d[:, i], 2.5)), ST_hi=float(np.percentile(ST_d[:, i], 97.5)))

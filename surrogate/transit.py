@@ -53,6 +53,10 @@ import numpy as np
 from .baseline import eq21
 
 FEATURES = ("inv_G_star", "R_star", "log_a_star", "gamma_star")
+# the fourth feature: γ* itself, or the log of the static Laplace ratio
+# m = ΔP_crit/ΔP = 2γ*(1 − R*), ΔP_crit = 2γ(1/R_min − 1/R_cell) (DATA.md), on which blocking
+# depends (FE cells block from m ≈ 1.2, docs/validation/surrogate_wide.md)
+GAMMA_FEATURES = ("gamma_star", "log_laplace_ratio")
 INPUTS = ("G_star", "R_star", "a_star", "gamma_star")
 CLASSES = ("blocked", "snap", "creep")
 AMPLITUDE_MODELS = ("constant", "quadratic")
@@ -89,12 +93,32 @@ def as_groups(X) -> np.ndarray:
     return X
 
 
-def features(X) -> np.ndarray:
-    """(G*, R*, a*, γ*) → (1/G*, R*, log a*, γ*), shape preserved."""
+def features(X, gamma_feature: str = "gamma_star") -> np.ndarray:
+    """(G*, R*, a*, γ*) → (1/G*, R*, log a*, f4), shape preserved; f4 = γ*
+    (``gamma_feature="gamma_star"``) or log(2γ*(1 − R*)) (``"log_laplace_ratio"``)."""
     X = as_groups(X)
     with np.errstate(divide="ignore"):
         inv = np.where(np.isinf(X[..., 0]), 0.0, 1.0 / X[..., 0])
-    return np.stack([inv, X[..., 1], np.log(X[..., 2]), X[..., 3]], axis=-1)
+    return np.stack([inv, X[..., 1], np.log(X[..., 2]), _gamma_feature(X[..., 1], X[..., 3], gamma_feature)], axis=-1)
+
+
+def _gamma_feature(R, g, kind):
+    if kind == "gamma_star":
+        return g
+    if kind == "log_laplace_ratio":
+        return np.log(np.maximum(2.0 * g * (1.0 - R), 1e-12))  # γ* = 0 (no tension): far below any box
+    raise SurrogateError(f"unknown gamma_feature {kind!r} (choose one of {', '.join(GAMMA_FEATURES)})")
+
+
+def _gamma_from_feature(R, f, kind):
+    if kind == "gamma_star":
+        return f
+    return np.exp(f) / (2.0 * (1.0 - R))
+
+
+def feature_names(gamma_feature: str = "gamma_star") -> tuple:
+    _gamma_feature(np.zeros(1), np.zeros(1), gamma_feature)  # validates the name
+    return FEATURES[:3] + (gamma_feature,)
 
 
 def prior_log_mean(X, kind: str = "eq21") -> np.ndarray:
@@ -252,15 +276,19 @@ class TransitEmulator:
         discretisation error.
     snap_threshold : a passed run with T* below this is a snap-through.
     classifier_C, classifier_degree : logistic regression strength and polynomial degree.
-    box : (lo, hi) of the features (1/G*, R*, log a*, γ*); default the training range.
+    box : (lo, hi) of the features (1/G*, R*, log a*, f4); default the training range.
     random_state : seed of the optimiser restarts.
+    gamma_feature : the fourth feature f4: ``"gamma_star"`` (γ*, the shipped surrogate over
+        γ* ≤ 0.7) or ``"log_laplace_ratio"`` (log 2γ*(1 − R*), the wide surrogate over
+        γ* ≤ 2.5, where T* grows steeply as the cell nears blocking).
     """
 
     def __init__(self, nu: float = 2.5, prior_mean: str = "eq21", n_restarts: int = 4,
                  noise_bounds=(1e-8, 1e-2), snap_threshold: float = 0.02, classifier_C: float = 100.0,
                  classifier_degree: int = 3, box=None, random_state: int = 0,
-                 amplitude_model: str = "quadratic"):
+                 amplitude_model: str = "quadratic", gamma_feature: str = "gamma_star"):
         self.nu = nu
+        self.gamma_feature = gamma_feature
         self.amplitude_model = amplitude_model
         self.prior_mean = prior_mean
         self.n_restarts = n_restarts
@@ -276,7 +304,7 @@ class TransitEmulator:
                     noise_bounds=list(self.noise_bounds), snap_threshold=self.snap_threshold,
                     classifier_C=self.classifier_C, classifier_degree=self.classifier_degree,
                     box=None if self.box is None else [list(map(float, b)) for b in self.box],
-                    random_state=self.random_state)
+                    random_state=self.random_state, gamma_feature=self.gamma_feature)
 
     # -- fitting -------------------------------------------------------------------
 
@@ -298,7 +326,12 @@ class TransitEmulator:
         F = self.box_lo_ + U * (self.box_hi_ - self.box_lo_)
         with np.errstate(divide="ignore"):
             G = np.where(F[..., 0] <= 0, np.inf, 1.0 / np.maximum(F[..., 0], 1e-300))
-        return np.stack([G, F[..., 1], np.exp(F[..., 2]), F[..., 3]], axis=-1)
+        return np.stack([G, F[..., 1], np.exp(F[..., 2]), _gamma_from_feature(F[..., 1], F[..., 3], self.gamma_feature)],
+                        axis=-1)
+
+    @property
+    def feature_names_(self) -> tuple:
+        return feature_names(self.gamma_feature)
 
     def fit(self, X, y, status=None, keep_hyperparameters: bool = False):
         """X: (n, 4) groups (G*, R*, a*, γ*); y: T* (NaN where not passed); status: the
@@ -307,6 +340,7 @@ class TransitEmulator:
         the new data with the fitted kernel (no optimisation; for cheap updates)."""
         matern(np.zeros((1, 4)), np.zeros((1, 4)), np.ones(4), self.nu)  # validates nu
         amplitude_basis(np.zeros((1, 4)), self.amplitude_model)  # validates the model name
+        feature_names(self.gamma_feature)  # validates the feature name
         X = as_groups(X)
         if X.ndim != 2:
             raise SurrogateError("fit needs X of shape (n, 4)")
@@ -317,7 +351,7 @@ class TransitEmulator:
         lab = self.outcomes(y, status, self.snap_threshold)
         self.n_failed_ = int(np.sum(lab == ""))
         keep = lab != ""
-        F = features(X)
+        F = features(X, self.gamma_feature)
         if self.box is None:
             lo, hi = F[keep].min(0), F[keep].max(0)
         else:
@@ -407,7 +441,7 @@ class TransitEmulator:
         out = (Z < -tol) | (Z > 1 + tol)
         if out.any():
             n = int(np.any(out, axis=-1).sum())
-            names = [FEATURES[k] for k in range(4) if out[..., k].any()]
+            names = [self.feature_names_[k] for k in range(4) if out[..., k].any()]
             warnings.warn(f"{n} quer{'y' if n == 1 else 'ies'} outside the trained box in {', '.join(names)}: "
                           "the surrogate extrapolates there", ExtrapolationWarning, stacklevel=3)
 
@@ -418,7 +452,7 @@ class TransitEmulator:
         X = as_groups(X)
         shape = X.shape[:-1]
         Xf = X.reshape(-1, 4)
-        Z = self._scale(features(Xf))
+        Z = self._scale(features(Xf, self.gamma_feature))
         self._warn_outside(Z)
         mean, var = self.correction(Z, return_std)
         mean += self.y_offset_ + prior_log_mean(Xf, self.prior_mean)
@@ -450,7 +484,7 @@ class TransitEmulator:
         """Probabilities of (blocked, snap, creep), shape X.shape[:-1] + (3,)."""
         self._check_fitted()
         X = as_groups(X)
-        Z = self._scale(features(X))
+        Z = self._scale(features(X, self.gamma_feature))
         return self._proba_z(Z)
 
     def _proba_z(self, Z):
@@ -556,6 +590,7 @@ class TransitEmulator:
                 params = json.loads(f.attrs["params_json"])
                 params["noise_bounds"] = tuple(params["noise_bounds"])
                 params.setdefault("amplitude_model", "constant")  # files of oracle <= 0.5.0
+                params.setdefault("gamma_feature", "gamma_star")  # files before the wide surrogate
                 em = cls(**params)
                 for name in cls._SCALARS:
                     v = f.attrs[name]
@@ -594,7 +629,7 @@ class TabulatedTransit:
         # column form throughout: each coordinate one contiguous array
         G, R, a, g = np.ascontiguousarray(X.reshape(-1, 4).T)
         with np.errstate(divide="ignore"):
-            f = (1.0 / G, R, np.log(a), g)  # 1/inf = 0: Newtonian
+            f = (1.0 / G, R, np.log(a), _gamma_feature(R, g, self.em.gamma_feature))  # 1/inf = 0: Newtonian
         lo_b, hi_b = self.em.box_lo_, self.em.box_hi_
         idx = np.zeros(len(G), dtype=np.int64)
         lo, hi = [], []

@@ -308,9 +308,55 @@ def test_emulator_files_of_0_5_load_as_the_stationary_kernel(fitted, tmp_path):
     with h5py.File(path, "r+") as f:
         del f["arrays/amp_coef_"]
         params = json.loads(f.attrs["params_json"])
-        del params["amplitude_model"]
+        del params["amplitude_model"], params["gamma_feature"]
         f.attrs["params_json"] = json.dumps(params)
     back = TransitEmulator.load(path)
     assert back.amplitude_model == "constant" and back.amp_coef_.shape == (0,)
+    assert back.gamma_feature == "gamma_star"
     Xq = design(32, 5, "lhs")
     np.testing.assert_array_equal(em.predict_log(Xq, True), back.predict_log(Xq, True))
+
+
+def test_log_laplace_ratio_feature_follows_a_law_of_the_laplace_ratio(tmp_path):
+    """A T* that grows as the static Laplace ratio m = 2γ*(1 − R*) nears a blocking
+    threshold (as FE cells do above γ* = 0.7): with log m as the fourth feature the GP
+    sees a function of one input where it saw a curved ridge in (R*, γ*); it predicts
+    better, its 95 % band holds, the unit box maps back to the groups, and a saved file
+    keeps the feature."""
+    def wide(n, seed, kind):
+        X = design(n, seed, kind)
+        X[:, 3] = 0.05 + (X[:, 3] - 0.05) / 0.65 * 1.45  # γ* 0.05-1.5
+        return X
+
+    def law(X):
+        m = 2 * X[:, 3] * (1 - X[:, 1])
+        T = eq21(*X[:, :3].T) * np.sqrt(1.3 / np.maximum(1.3 - m, 1e-9))
+        st = np.where(m >= 1.25, "blocked", "passed")
+        return np.where(st == "blocked", np.nan, T), st
+
+    X, Xt = wide(256, 4, "sobol"), wide(200, 12, "lhs")
+    (T, st), (Tt, stt) = law(X), law(Xt)
+    c = stt == "passed"
+    res = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ExtrapolationWarning)
+        for feat in ("gamma_star", "log_laplace_ratio"):
+            em = TransitEmulator(n_restarts=1, gamma_feature=feat).fit(X, T, st)
+            m, s = em.predict_log(Xt[c], return_std=True)
+            err = m - np.log(Tt[c])
+            res[feat] = dict(rms=np.sqrt(np.mean(err**2)), cover=np.mean(np.abs(err) < 1.96 * s), em=em)
+    g, w = res["gamma_star"], res["log_laplace_ratio"]
+    assert w["rms"] < 0.7 * g["rms"], (w["rms"], g["rms"])
+    assert 0.85 <= w["cover"] <= 1.0
+    em = w["em"]
+    assert em.feature_names_[3] == "log_laplace_ratio"
+    U = em._scale(features(Xt, "log_laplace_ratio"))
+    np.testing.assert_allclose(em.groups_from_unit(U), Xt, rtol=1e-10)
+    em.tabulate((5, 5, 5, 9))
+    em.save(tmp_path / "w.h5")
+    back = TransitEmulator.load(tmp_path / "w.h5")
+    assert back.gamma_feature == "log_laplace_ratio"
+    np.testing.assert_array_equal(em.table_.predict_log(Xt, True), back.table_.predict_log(Xt, True))
+    np.testing.assert_array_equal(em.predict_proba(Xt), back.predict_proba(Xt))
+    with pytest.raises(SurrogateError, match="unknown gamma_feature"):
+        TransitEmulator(gamma_feature="gamma").fit(X, T, st)
