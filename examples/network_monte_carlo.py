@@ -12,12 +12,19 @@ than erythrocytes.
 What each segment does:
 - a segment wider than the surrogate's box (R* = R_min/R_cell > 0.8) hardly deforms the cell.
   The cell crosses it with the blood, in an erythrocyte's segment time;
-- otherwise the static criterion ΔP ≤ ΔP_crit = 2γ(1/R_min − 1/R_cell) blocks the cell. The
-  segment pressure then rises, by a factor drawn from 2–4 (Huang 2001: +100–300 %). A cell
-  that is still blocked is retained: it counts as sequestered and gets no transit time;
-- a cell that passes takes the surrogate's T (log-normal around its median, with the
-  surrogate's σ). Any γ* above the surrogate's trained box (0.7 for the shipped one) is
-  clipped, and the share of such clipped segments is reported.
+- otherwise the surrogate's outcome classifier gives p(blocked), p(snap), p(creep), and the
+  segment's outcome is drawn from them. A blocked cell raises the segment pressure by a
+  factor drawn from 2–4 (Huang 2001: +100–300 %) and the outcome is drawn again; a cell
+  still blocked is retained: it counts as sequestered and gets no transit time. (The static
+  criterion ΔP ≤ ΔP_crit = 2γ(1/R_min − 1/R_cell) is not used: FE cells pass up to ~1.2 ×
+  above it, docs/validation/surrogate_wide.md; its share is reported for comparison);
+- a cell that snaps through passes within a few time steps: an erythrocyte's segment time;
+- a cell that creeps takes the surrogate's T (log-normal around its median, with the
+  surrogate's σ).
+
+The default surrogate is the wide one (data/transit_surrogate_wide.h5, γ* up to 2.5):
+at ~10 Pa per segment γ* is 0.5–3, beyond the shipped surrogate's 0.7. Queries outside
+its box are clipped to the edge, and the share of clipped segments is reported.
 """
 
 from __future__ import annotations
@@ -37,8 +44,9 @@ GAMMA = 31.0  # pN/µm (paper)
 # capillary radius: human 1–7.5 µm, mean 3.7 µm (Doerschuk 1993, via Bathe 2002). ASSUMPTION: log-normal
 # with that mean and log-sd 0.35, truncated to [1, 7.5]
 R_MEAN, R_LOGSD, R_LO, R_HI = 3.7, 0.35, 1.0, 7.5
-# radius of curvature of the constriction. ASSUMPTION: log-uniform between 2 and 20 µm (the paper used 5 and 20)
-A_LO, A_HI = 2.0, 20.0
+# radius of curvature of the constriction. ASSUMPTION: log-uniform between 4 and 20 µm (the paper used 5 and
+# 20; below 4 µm, a* = a/R_cell < 1, the surrogates are not trained)
+A_LO, A_HI = 4.0, 20.0
 # segment pressure drop ~10 Pa (Huang 2001). ASSUMPTION: log-normal, median 10 Pa, log-sd 0.3
 DP_MEDIAN, DP_LOGSD = 10.0, 0.3
 DP_RISE = (2.0, 4.0)  # pressure rises 100–300 % when a neutrophil blocks (Huang 2001)
@@ -46,6 +54,9 @@ SEGMENTS = (40, 100)  # per pass (Huang 2001)
 # erythrocyte: 1.37 s over ~60 segments (Hogg 1988, dog). ASSUMPTION: the same per-segment time in humans
 RBC_SEGMENT_S = 1.37 / 60
 HOGG_RATIO = (60.0, 100.0)  # neutrophil / erythrocyte transit time (Hogg 1994)
+# the FE oracle's horizon: a cell not through by T* = TΔP/μ = 2000 counts as blocked
+# (oracle.experiments.transit, t_star_max), so a drawn T* beyond it does too
+T_STAR_HORIZON = 2000.0
 # ------------------------------------------------------------------------------
 
 
@@ -70,6 +81,40 @@ def posterior_levels(summary_json):
     return out
 
 
+def segment_outcomes(sur, G, dP, R, a, rng):
+    """Outcome (0 blocked, 1 snap, 2 creep) and T* of each segment. The outcome is drawn
+    from the surrogate's classifier, T* of a creeping cell from its log-normal prediction
+    (fast path); a drawn T* beyond the oracle's horizon counts as blocked, as the oracle
+    counts it. Also the mask of queries clipped to the surrogate's box."""
+    X, clipped = groups(sur, G, dP, R, a)
+    p = sur.predict_proba(X)
+    u = rng.random(len(G))
+    outcome = np.where(u < p[:, 0], 0, np.where(u < p[:, 0] + p[:, 1], 1, 2))
+    T_star = np.full(len(G), np.nan)
+    c = outcome == 2
+    m, s_log = sur.table_.predict_log(X[c], return_std=True)
+    with np.errstate(over="ignore"):  # where the surrogate knows nothing, exp overflows to inf: blocked
+        T_star[c] = np.exp(m + s_log * rng.standard_normal(c.sum()))
+    outcome[c & (T_star > T_STAR_HORIZON)] = 0
+    return outcome, T_star, clipped
+
+
+def groups(sur, G, dP, R, a):
+    """(G*, R*, a*, γ*) of the segments, clipped to the surrogate's trained box (features
+    1/G*, R*, log a*, f4, f4 = γ* or log of the Laplace ratio 2γ*(1 − R*)), and the mask
+    of the clipped ones."""
+    lo, hi = sur.box_lo_, sur.box_hi_
+    inv_G = np.clip(dP / G, lo[0], hi[0])
+    Rs = np.clip(R / R_CELL, lo[1], hi[1])
+    la = np.clip(np.log(a / R_CELL), lo[2], hi[2])
+    g = GAMMA * 1e-6 / (dP * R * 1e-6)
+    f4 = g if sur.gamma_feature == "gamma_star" else np.log(2.0 * g * (1.0 - R / R_CELL))
+    f4c = np.clip(f4, lo[3], hi[3])
+    clipped = ((inv_G != dP / G) | (Rs != R / R_CELL) | (la != np.log(a / R_CELL)) | (f4c != f4))
+    gc = f4c if sur.gamma_feature == "gamma_star" else np.exp(f4c) / (2.0 * (1.0 - Rs))
+    return np.stack([1.0 / inv_G, Rs, np.exp(la), gc], axis=-1), clipped
+
+
 def simulate(sur, level, n_cells, rng):
     """Whole-pass times (s) of ``n_cells`` cells for one fMLP level; NaN = retained."""
     nseg = rng.integers(SEGMENTS[0], SEGMENTS[1] + 1, size=n_cells)
@@ -82,31 +127,30 @@ def simulate(sur, level, n_cells, rng):
     R = truncated_lognormal(rng, R_MEAN, R_LOGSD, R_LO, R_HI, total)
     a = np.exp(rng.uniform(np.log(A_LO), np.log(A_HI), total))
     dP = DP_MEDIAN * np.exp(DP_LOGSD * rng.standard_normal(total))
-    crit = 2.0 * GAMMA * 1e-6 * (1.0 / (R * 1e-6) - 1.0 / (R_CELL * 1e-6))  # Pa
-    blocked = (R / R_CELL <= 0.8) & (dP <= crit)
-    dP = np.where(blocked, dP * rng.uniform(*DP_RISE, total), dP)
-    retained = (R / R_CELL <= 0.8) & (dP <= crit)
-    wide = R / R_CELL > 0.8
     T = np.full(total, RBC_SEGMENT_S)
-    deform = ~wide & ~retained
-    Gs, mus = G[cell[deform]], mu[cell[deform]]
-    # the surrogate's trained box (features 1/G*, R*, log a*, γ*): queries outside it are clipped to its edge
-    lo, hi = sur.box_lo_, sur.box_hi_
-    Rs = np.clip(R[deform] / R_CELL, lo[1], hi[1])  # R* below the box (pressure high enough) is clipped: stated
-    gstar = GAMMA * 1e-6 / (dP[deform] * R[deform] * 1e-6)
-    clipped = float(np.mean((gstar > hi[3]) | (R[deform] / R_CELL < lo[1]))) if deform.any() else 0.0
-    X = np.stack([Gs / dP[deform], Rs, np.clip(a[deform] / R_CELL, np.exp(lo[2]), np.exp(hi[2])),
-                  np.clip(gstar, lo[3], hi[3])], axis=-1)
-    X[:, 0] = np.maximum(X[:, 0], 1.0 / hi[0])  # 1/G* within the box
-    Ts, sd = sur.table_.predict(X, return_std=True)
-    s_log = np.sqrt(np.log1p((sd / Ts) ** 2))
-    T[deform] = Ts * np.exp(s_log * rng.standard_normal(deform.sum())) * mus / dP[deform]
-    T[retained] = np.nan
+    wide = R / R_CELL > sur.box_hi_[1]  # hardly deformed: crosses with the blood
+    d = np.flatnonzero(~wide)
+    Gd, mud = G[cell[d]], mu[cell[d]]
+    outcome, T_star, clipped = segment_outcomes(sur, Gd, dP[d], R[d], a[d], rng)
+    blocked_first = outcome == 0
+    # a blocked cell raises the segment pressure (Huang 2001) and is tried again
+    b = np.flatnonzero(blocked_first)
+    dP_d = dP[d].copy()
+    dP_d[b] *= rng.uniform(*DP_RISE, len(b))
+    outcome[b], T_star[b], clipped[b] = segment_outcomes(sur, Gd[b], dP_d[b], R[d[b]], a[d[b]], rng)
+    retained = outcome == 0
+    creep = outcome == 2  # a snap-through passes within a few time steps: an erythrocyte's segment time
+    T[d[creep]] = T_star[creep] * mud[creep] / dP_d[creep]
+    T[d[retained]] = np.nan
     per_cell = np.bincount(cell, weights=np.where(np.isnan(T), 0.0, T), minlength=n_cells)
-    lost = np.bincount(cell, weights=retained.astype(float), minlength=n_cells) > 0
+    lost = np.bincount(cell[d], weights=retained.astype(float), minlength=n_cells) > 0
     rbc = nseg * RBC_SEGMENT_S
-    return dict(T=np.where(lost, np.nan, per_cell), rbc=rbc, segments=total, clipped_share=clipped,
-                retained_share=float(lost.mean()), blocked_share=float(blocked.mean()))
+    static = 2.0 * GAMMA * 1e-6 * (1.0 / (R[d] * 1e-6) - 1.0 / (R_CELL * 1e-6)) >= dP[d]
+    return dict(T=np.where(lost, np.nan, per_cell), rbc=rbc, segments=total,
+                clipped_share=float(np.mean(clipped)) if len(d) else 0.0, deforming_share=float(len(d) / total),
+                retained_share=float(lost.mean()), blocked_share=float(blocked_first.mean()) if len(d) else 0.0,
+                static_blocked_share=float(static.mean()) if len(d) else 0.0,
+                snap_share=float(np.mean(outcome == 1)) if len(d) else 0.0)
 
 
 def main():
@@ -114,7 +158,8 @@ def main():
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cells", type=int, default=20000, help="cells per fMLP level (x 40-100 segments each)")
-    ap.add_argument("--surrogate", default=str(ROOT / "data" / "transit_surrogate.h5"))
+    ap.add_argument("--surrogate", default=str(ROOT / "data" / "transit_surrogate_wide.h5"),
+                    help="transit surrogate with its fast path (default: the wide one, gamma* <= 2.5)")
     ap.add_argument("--calibration", default=str(ROOT / "docs" / "validation" / "calibration_runs" / "real_paper"
                                                  / "summary.json"), help="summary.json of transit calibrate")
     ap.add_argument("--out", default=str(ROOT / "docs" / "examples"))
@@ -136,11 +181,14 @@ def main():
         q = np.percentile(r["T"][ok], [5, 25, 50, 75, 95])
         results[lev] = dict(quantiles_s=q.tolist(), ratio_median=float(np.median(ratio)),
                             ratio_iqr=np.percentile(ratio, [25, 75]).tolist(), retained_share=r["retained_share"],
-                            blocked_segment_share=r["blocked_share"], clipped_share=r["clipped_share"],
-                            T=r["T"][ok], ratio=ratio)
+                            blocked_segment_share=r["blocked_share"], static_blocked_share=r["static_blocked_share"],
+                            snap_share=r["snap_share"], deforming_share=r["deforming_share"],
+                            clipped_share=r["clipped_share"], T=r["T"][ok], ratio=ratio)
         lines.append(f"{lev:g} M fMLP: whole pass median {q[2]:.3g} s (5-95 %: {q[0]:.3g}-{q[4]:.3g} s); "
-                     f"neutrophil/erythrocyte median {np.median(ratio):.3g} (Hogg 1994: 60-100); retained "
-                     f"{100 * r['retained_share']:.1f} %; segments blocked at first {100 * r['blocked_share']:.1f} %; "
+                     f"neutrophil/erythrocyte median {np.median(ratio):.3g} (Hogg 1994: 60-100); cells retained "
+                     f"{100 * r['retained_share']:.1f} %; of the deforming segments "
+                     f"({100 * r['deforming_share']:.0f} % of all): blocked at first {100 * r['blocked_share']:.1f} % "
+                     f"(static criterion {100 * r['static_blocked_share']:.1f} %), snap {100 * r['snap_share']:.1f} %, "
                      f"clipped to the surrogate box {100 * r['clipped_share']:.1f} %")
     wall = time.perf_counter() - t0
     lines.append(f"{n_seg:,} segments in {wall:.2f} s ({n_seg / wall:,.0f} segments/s)")
@@ -149,12 +197,13 @@ def main():
     md = ["# Capillary network Monte Carlo (generated by examples/network_monte_carlo.py)", "",
           f"{args.cells} cells per fMLP level, seed {args.seed}; assumptions in the script's ASSUMPTIONS block.", ""]
     md += [f"- {ln}" for ln in lines]
-    md += ["", "Read with care: at the physiological segment pressure (~10 Pa) most deforming segments have "
-           f"γ* = γ/(ΔP R_min) above the surrogate's trained {sur.box_hi_[3]:g} (or R* below {sur.box_lo_[1]:g} "
-           "after the pressure rise). "
-           "They are clipped to the box edge, which shortens their T, so the times and ratios are lower "
-           "bounds for those segments. Extending the training box to γ* ≈ 2 is the next FE campaign this "
-           "example needs.", "", "![network](network_monte_carlo.png)", ""]
+    clip = max(v["clipped_share"] for v in results.values())
+    md += ["", f"Surrogate: `{Path(args.surrogate).name}` (fourth feature {sur.gamma_feature}). Read with care: "
+           f"up to {100 * clip:.1f} % of the deforming segments lie outside its trained box (R_min below "
+           f"{sur.box_lo_[1] * R_CELL:.3g} µm, a below {np.exp(sur.box_lo_[2]) * R_CELL:.3g} µm, or tension and "
+           "pressure beyond its range) and are evaluated at the box edge. Next to blocking its T is uncertain "
+           "by a factor of several (docs/validation/surrogate_wide.md); that uncertainty is in the histograms.",
+           "", "![network](network_monte_carlo.png)", ""]
     (out / "network_monte_carlo.md").write_text("\n".join(md))
     (out / "network_monte_carlo.json").write_text(json.dumps(
         {str(k): {kk: vv for kk, vv in v.items() if kk not in ("T", "ratio")} for k, v in results.items()}
