@@ -302,7 +302,7 @@ class OuterLoop:
         U = self.candidate_calculator.integration_points()
         w = self.candidate_calculator.weights(em, U)
         var = np.clip(_diag_var(em, U), 0, None) + em.noise_
-        rel = np.expm1(1.959964 * np.sqrt(var))
+        rel = np.expm1(np.minimum(1.959964 * np.sqrt(var), 700.0))  # capped: no overflow where the GP knows nothing
         creep = w > 0.5
         self.state.results.append(dict(
             iteration=self.state.iteration, n_runs=int(len(self.state.T)), new_runs=self.state.new_runs,
