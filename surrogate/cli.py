@@ -23,12 +23,13 @@ def cmd_fit(args, emit, CLIError):
     from .transit import TransitEmulator, load_training_data, shipped_box
 
     X, T, status = load_training_data(args.store, *(args.also or []))
-    box = shipped_box()
+    box = shipped_box() if args.gamma_feature == "gamma_star" else None  # else the training range
     try:
         table = _parse_table(args.table) if args.table else None
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    em = TransitEmulator(nu=args.nu, n_restarts=args.restarts, box=box, amplitude_model=args.amplitude_model)
+    em = TransitEmulator(nu=args.nu, n_restarts=args.restarts, box=box, amplitude_model=args.amplitude_model,
+                         gamma_feature=args.gamma_feature)
     import time
 
     t0 = time.perf_counter()
@@ -139,6 +140,9 @@ def add_parsers(sub, wrap, _float):
     pf.add_argument("--amplitude-model", default="quadratic", choices=["quadratic", "constant"],
                     help="log amplitude of the kernel: quadratic in the inputs (default) or constant (stationary)")
     pf.add_argument("--table", default="17,17,25,13", help="grid of the fast path per feature ('' for none)")
+    pf.add_argument("--gamma-feature", default="gamma_star", choices=["gamma_star", "log_laplace_ratio"],
+                    help="fourth feature: gamma* (box: the shipped design box) or log 2 gamma* (1 - R*) (the wide "
+                         "surrogate; box: the training range)")
     pf.add_argument("--json", action="store_true")
     pf.set_defaults(func=wrap(cmd_fit))
     pp = ss.add_parser("predict", help="predict T* and the outcome at one point")

@@ -201,6 +201,13 @@ def test_cli_fit_predict_validate_sobol(tmp_path, capsys):
     assert main(["surrogate", "sobol", "--surrogate", str(sur), "--n", "64", "--draws", "20", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert set(s["indices"]) == {"inv_G_star", "R_star", "log_a_star", "gamma_star"}
+    wide = tmp_path / "w.h5"
+    assert main(["surrogate", "fit", "--store", str(train), "--out", str(wide), "--restarts", "0", "--table", "",
+                 "--gamma-feature", "log_laplace_ratio", "--json"]) == 0
+    capsys.readouterr()
+    from surrogate.transit import TransitEmulator
+
+    assert TransitEmulator.load(wide).gamma_feature == "log_laplace_ratio"
     # bad input: clear one-line errors, exit 2
     assert_cli_error(*run_cli("surrogate", "predict", "--surrogate", str(sur), "--R-star", "1.2", "--a-star", "5",
                               "--gamma-star", "0.3"))
