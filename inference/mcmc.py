@@ -12,11 +12,16 @@ chunks of ``check_every`` steps until the gate passes or ``max_steps`` is reache
 unconverged result says so (``converged = False``) and everything downstream repeats it.
 Burn-in = 2 max τ, thinning = max(1, min τ / 2).
 
-Moves: differential evolution (``"de"``, the default: emcee's ``DEMove`` 80 % and
-``DESnookerMove`` 20 %) or emcee's stretch move (``"stretch"``). On the nine-parameter
-free model the stretch move's max τ was 149 steps and DE's 50, so DE converges in about a
-third of the steps; on the three-parameter paper model both are similar. The move is part
-of what a stored chain was made with: a chain made with another move restarts.
+Moves: differential evolution (``"de"``, the default: emcee's ``DEMove``) or emcee's
+stretch move (``"stretch"``). On a correlated nine-dimensional Gaussian with 32 walkers the
+stretch move's max τ is 118 steps and DE's 31, and both reproduce the target's standard
+deviations to 0.5 %. Not emcee's ``DESnookerMove``: mixed in at 20 % it sampled that Gaussian 5.5 % too narrow (3 % in three dimensions),
+and it made the paper model's 90 % credible intervals 4 % narrower than the stretch
+move's on the same data (emcee 3.1.6; its proposal scales the step by the distance to the
+anchor walker, u = δ/√|δ|, and its Metropolis factor has half the exponent of ter Braak
+& Vrugt's snooker update). ``tests/test_inference.py`` checks the default moves on that
+Gaussian. The move is part of what a stored chain was made with: a chain made with
+another move restarts.
 """
 
 from __future__ import annotations
@@ -83,8 +88,8 @@ def _start(model, nwalkers, rng):
             best = r.x
     if not np.isfinite(f(best)):
         raise RuntimeError("no starting point with finite posterior density (data outside the emulator's box?)")
-    # distinct walkers: the snooker move divides by the distance between two of them
-    # (two walkers on the same point give a NaN proposal)
+    # distinct walkers: two on the same point would stay together under DE moves (and
+    # gave a NaN proposal under emcee's snooker move, which divides by their distance)
     p = best + 1e-3 * rng.standard_normal((nwalkers, len(best)))
     for scale in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
         bad = ~np.isfinite(model.log_prob(p))
@@ -101,7 +106,7 @@ def _moves(kind: str):
     import emcee
 
     if kind == "de":
-        return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+        return [(emcee.moves.DEMove(), 1.0)]  # no DESnookerMove: it samples a narrower distribution
     if kind == "stretch":
         return None  # emcee's default StretchMove
     raise ValueError(f"unknown moves {kind!r}; choose one of {MOVES}")
@@ -121,7 +126,7 @@ def run(model, path: str, nwalkers: int = 32, max_steps: int = 20000, check_ever
     import emcee
 
     move_list = _moves(moves)
-    fingerprint = f"{fingerprint}|moves={moves}"
+    fingerprint = f"{fingerprint}|moves={moves}" + ("-no-snooker" if moves == "de" else "")
     rng = np.random.default_rng(seed)
     backend = _buffered_backend(path, name)
     resume = os.path.exists(path) and _has_chain(backend, nwalkers, model.ndim)

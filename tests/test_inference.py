@@ -108,6 +108,34 @@ def _stiffness_data(emulator, G, lam, gamma, sd_rel=0.03):
     return StiffnessData(np.array([0.0, 1e-9, 1e-6]), k, sd_rel * k)
 
 
+class _Gaussian:
+    """A correlated nine-dimensional Gaussian with the model interface ``run`` needs."""
+
+    def __init__(self, d=9, seed=0):
+        A = np.random.default_rng(seed).standard_normal((d, d))
+        self.cov = A @ A.T / d + 0.1 * np.eye(d)
+        self.prec = np.linalg.inv(self.cov)
+        self.ndim, self.names = d, [f"x{i}" for i in range(d)]
+
+    def reference_theta(self):
+        return np.zeros(self.ndim)
+
+    def log_prob(self, x):
+        return -0.5 * np.einsum("...i,ij,...j->...", x, self.prec, x)
+
+
+def test_default_moves_sample_the_target(tmp_path):
+    """The sampler's moves must leave the target invariant: on a correlated Gaussian the
+    posterior standard deviations come out within 3 % of the truth. (emcee's
+    DESnookerMove mixed in at 20 % gave 5.5 % too narrow here; the stretch and DE moves
+    0.5 %.)"""
+    g = _Gaussian()
+    res = run(g, str(tmp_path / "g.h5"), nwalkers=32, max_steps=8000, check_every=8000, seed=3, factor=1e9)
+    ratio = res.samples.std(0) / np.sqrt(np.diag(g.cov))
+    assert np.all(np.abs(ratio - 1) < 0.03), ratio
+    assert abs(np.mean(ratio) - 1) < 0.012, np.mean(ratio)  # the snooker mixture's mean ratio was 0.947
+
+
 def test_paper_model_recovers_G_and_a_short_chain_is_flagged(emulator, tmp_path):
     G = np.array([185.0, 625.0, 1350.0])
     data = _stiffness_data(emulator, G, 1 / 6, 31e-6)
