@@ -1,27 +1,28 @@
-"""emcee runs with an HDF5 backend (resumable), a convergence gate, and burn-in and
-thinning derived from the integrated autocorrelation time τ.
+"""emcee runs with an HDF5 backend (resumable), a convergence gate, and burn-in and thinning
+derived from the integrated autocorrelation time τ.
 
 Gate (emcee's recommendation): the chain is at least ``factor`` (50) × max τ long and τ
-changed by less than ``rtol`` (5 %) between the last two checks. Why 5 % and not the 1 % of
-emcee's tutorial, which checks every 100 steps: with checks 500 steps apart, the estimates
-of τ on the nine-parameter free model (32 walkers) differ by 1–4 % from one check to the
-next long after the chain passed 50 τ. That is the estimator's own noise. A 1 % gate waited
-for a lucky pair: 15 500 steps where 50 τ is 2 500. A τ that is still growing because the
-walkers are still spreading out changes by more than 5 % per check, and it fails this gate. A run samples in
-chunks of ``check_every`` steps until the gate passes or ``max_steps`` is reached; an
-unconverged result says so (``converged = False``) and everything downstream repeats it.
-Burn-in = 2 max τ, thinning = max(1, min τ / 2).
+changed by less than ``rtol`` (5 %) between the last two checks. Why 5 % and not the 1 %
+of emcee's tutorial, which checks every 100 steps: with checks 500 steps apart, the
+estimates of τ on the nine-parameter free model (32 walkers) differ by 1–4 % from one
+check to the next long after the chain passed 50 τ. That is the estimator's own noise. A
+1 % gate waited for a lucky pair: 15 500 steps where 50 τ is 2 500. A τ still growing
+because the walkers are still spreading out changed by 7–10 % per check there (before
+3 000 steps), and fails this gate. A run samples in chunks of ``check_every`` steps until
+the gate passes or ``max_steps`` is reached; an unconverged result says so
+(``converged = False``) and everything downstream repeats it. Burn-in = 2 max τ, thinning
+= max(1, min τ / 2).
 
 Moves: differential evolution (``"de"``, the default: emcee's ``DEMove``) or emcee's
-stretch move (``"stretch"``). On a correlated nine-dimensional Gaussian with 32 walkers the
-stretch move's max τ is 118 steps and DE's 31, and both reproduce the target's standard
-deviations to 0.5 %. Not emcee's ``DESnookerMove``: mixed in at 20 % it sampled that Gaussian 5.5 % too narrow (3 % in three dimensions),
-and it made the paper model's 90 % credible intervals 4 % narrower than the stretch
-move's on the same data (emcee 3.1.6; its proposal scales the step by the distance to the
-anchor walker, u = δ/√|δ|, and its Metropolis factor has half the exponent of ter Braak
-& Vrugt's snooker update). ``tests/test_inference.py`` checks the default moves on that
-Gaussian. The move is part of what a stored chain was made with: a chain made with
-another move restarts.
+stretch move (``"stretch"``). On a correlated nine-dimensional Gaussian with 32 walkers
+the stretch move's max τ is 118 steps and DE's 31, and both reproduce the target's
+standard deviations to 0.5 %. Not emcee's ``DESnookerMove``: mixed in at 20 % it sampled
+that Gaussian 5.5 % too narrow (3 % in three dimensions), and it made the paper model's
+90 % credible intervals 4 % narrower than the stretch move's on the same data (emcee
+3.1.6; its proposal scales the step by the distance to the anchor walker, u = δ/√|δ|, and
+its Metropolis factor has half the exponent of ter Braak & Vrugt's snooker update).
+``tests/test_inference.py`` checks the default moves on that Gaussian. The move is part of
+what a stored chain was made with: a chain made with another move restarts.
 """
 
 from __future__ import annotations
