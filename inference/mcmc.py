@@ -17,7 +17,7 @@ Moves: differential evolution (``"de"``, the default: emcee's ``DEMove``) or emc
 stretch move (``"stretch"``). On a correlated nine-dimensional Gaussian with 32 walkers
 the stretch move's max τ is 118 steps and DE's 31, and both reproduce the target's
 standard deviations to 0.5 %. Not emcee's ``DESnookerMove``: mixed in at 20 % it sampled
-that Gaussian 5.5 % too narrow (3 % in three dimensions), and it made the paper model's
+that Gaussian 5.5 % too narrow (2 % in three dimensions), and it made the paper model's
 90 % credible intervals 4 % narrower than the stretch move's on the same data (emcee
 3.1.6; its proposal scales the step by the distance to the anchor walker, u = δ/√|δ|, and
 its Metropolis factor has half the exponent of ter Braak & Vrugt's snooker update).
