@@ -100,19 +100,10 @@ def segment_outcomes(sur, G, dP, R, a, rng):
 
 
 def groups(sur, G, dP, R, a):
-    """(G*, R*, a*, γ*) of the segments, clipped to the surrogate's trained box (features
-    1/G*, R*, log a*, f4, f4 = γ* or log of the Laplace ratio 2γ*(1 − R*)), and the mask
-    of the clipped ones."""
-    lo, hi = sur.box_lo_, sur.box_hi_
-    inv_G = np.clip(dP / G, lo[0], hi[0])
-    Rs = np.clip(R / R_CELL, lo[1], hi[1])
-    la = np.clip(np.log(a / R_CELL), lo[2], hi[2])
+    """(G*, R*, a*, γ*) of the segments, clipped to the surrogate's trained box, and the
+    mask of the clipped ones."""
     g = GAMMA * 1e-6 / (dP * R * 1e-6)
-    f4 = g if sur.gamma_feature == "gamma_star" else np.log(2.0 * g * (1.0 - R / R_CELL))
-    f4c = np.clip(f4, lo[3], hi[3])
-    clipped = ((inv_G != dP / G) | (Rs != R / R_CELL) | (la != np.log(a / R_CELL)) | (f4c != f4))
-    gc = f4c if sur.gamma_feature == "gamma_star" else np.exp(f4c) / (2.0 * (1.0 - Rs))
-    return np.stack([1.0 / inv_G, Rs, np.exp(la), gc], axis=-1), clipped
+    return sur.clip_to_box(np.stack([G / dP, R / R_CELL, a / R_CELL, g], axis=-1))
 
 
 def simulate(sur, level, n_cells, rng):

@@ -323,11 +323,22 @@ class TransitEmulator:
     def groups_from_unit(self, U) -> np.ndarray:
         """Points of the unit box (..., 4) → groups (G*, R*, a*, γ*) (1/G* = 0: G* = inf)."""
         U = np.asarray(U, dtype=float)
-        F = self.box_lo_ + U * (self.box_hi_ - self.box_lo_)
+        return self._groups_from_features(self.box_lo_ + U * (self.box_hi_ - self.box_lo_))
+
+    def _groups_from_features(self, F) -> np.ndarray:
         with np.errstate(divide="ignore"):
             G = np.where(F[..., 0] <= 0, np.inf, 1.0 / np.maximum(F[..., 0], 1e-300))
         return np.stack([G, F[..., 1], np.exp(F[..., 2]), _gamma_from_feature(F[..., 1], F[..., 3], self.gamma_feature)],
                         axis=-1)
+
+    def clip_to_box(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Groups (..., 4) moved onto the trained box, feature by feature, and the mask of
+        the points that had to be moved (for callers that would rather clip than
+        extrapolate, and report how often they did)."""
+        self._check_fitted()
+        F = features(X, self.gamma_feature)
+        Fc = np.clip(F, self.box_lo_, self.box_hi_)
+        return self._groups_from_features(Fc), np.any(Fc != F, axis=-1)
 
     @property
     def feature_names_(self) -> tuple:

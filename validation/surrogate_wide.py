@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "validation"))
 
 from oracle import __version__  # noqa: E402
-from surrogate.transit import ExtrapolationWarning, TransitEmulator, load_training_data  # noqa: E402
+from surrogate.transit import ExtrapolationWarning, TransitEmulator, features, load_training_data  # noqa: E402
 from surrogate.validate import validate  # noqa: E402
 from _report import OUT as DOCS, write_outputs  # noqa: E402
 
@@ -39,7 +39,8 @@ M_BINS = ((0.0, 0.6), (0.6, 1.0), (1.0, 1.5), (1.5, 9.9))
 
 
 def laplace_ratio(X):
-    return 2.0 * X[:, 3] * (1.0 - X[:, 1])
+    """m = 2γ*(1 − R*), from the emulator's own feature transform."""
+    return np.exp(features(X, "log_laplace_ratio")[:, 3])
 
 
 def by_ratio(em, X, T, st):
@@ -145,9 +146,9 @@ def main():
         XL, TL, sL = load_training_data(LEARNED_WIDE)
         al = TransitEmulator(n_restarts=args.restarts, gamma_feature="log_laplace_ratio").fit(
             np.vstack([X, XL]), np.concatenate([T, TL]), np.concatenate([st, sL]))
-        al_runs = dict(n=int(len(TL)), n_creep=int(np.sum(al.outcomes(TL, sL) == "creep")),
-                       T_star_quantiles=np.nanquantile(np.where(al.outcomes(TL, sL) == "creep", TL, np.nan),
-                                                       [0.5, 0.9, 1.0]).tolist(),
+        creep_L = al.outcomes(TL, sL) == "creep"
+        al_runs = dict(n=int(len(TL)), n_creep=int(creep_L.sum()),
+                       T_star_quantiles=np.quantile(TL[creep_L], [0.5, 0.9, 1.0]).tolist(),
                        m_median=float(np.median(laplace_ratio(XL))))
     tests = {}
     for p in TESTS:
