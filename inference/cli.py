@@ -49,7 +49,11 @@ def cmd_loop(args, emit, CLIError):
         raise CLIError(f"--G must be a modulus in Pa or inf, got {args.G!r}") from None
     if not G > 0:
         raise CLIError(f"--G must be positive, got {args.G!r}")
+    order = ["coarse", "default", "fine"]
+    if args.discretisation and order.index(args.discretisation) <= order.index(args.resolution):
+        raise CLIError(f"--discretisation must be finer than --resolution {args.resolution}, got {args.discretisation}")
     rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, shear_rate_ref=args.shear_rate_ref,
+                   discretisation=args.discretisation,
                    progress=None if args.json else (lambda m: print("  " + m, flush=True)))
     files = write_report(rep, data, args.out)
     rep["files"] = files
@@ -70,6 +74,9 @@ def add_parsers(sub, wrap):
     pl.add_argument("--shear-rate-ref", type=float, default=1.0,
                     help="rate (1/s) at which a shear-thinning cell's viscosity is its mu (default 1)")
     pl.add_argument("--resolution", choices=["coarse", "default", "fine"], default="coarse")
+    pl.add_argument("--discretisation", choices=["default", "fine"],
+                    help="a finer resolution: add the oracle's discretisation error at the base fit (fine minus "
+                         "--resolution) to each row's variance before testing for misfit")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(func=wrap(cmd_loop))
 

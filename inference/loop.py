@@ -12,7 +12,10 @@
    S / χ². A candidate whose signature points the wrong way (s⊥ᵀ r ≤ 0) explains nothing.
    A scan of each candidate's size (base parameters held, μ re-optimised) measures what
    a finite effect can explain, which the first-order score can miss; candidates are
-   ranked by the larger of the two (S, or the scan's Δχ²).
+   ranked by the larger of the two (S, or the scan's Δχ²), and the refitted ones (step 4)
+   finally by the Δχ² of their refit when that is larger: two effects whose signatures
+   are alike (a film and a viscous nucleus both slow the late entry) are told apart by
+   the refit, with every parameter free, not by the scan.
 4. **Add** the leading candidates (best first, at most ``max_refits``), starting each refit
    at the scan's best size,
    refit each, and compare with the base model: ΔAIC with its standard error from the
@@ -140,7 +143,9 @@ class Candidate:
     """One effect of the library as the loop sees it: the loop parameter, its null value
     (0), its upper bound, the step of its one-sided signature and the map to
     :class:`oracle.effects.Effects` (``film_rel`` = film R_cell / μ, so that the film
-    keeps the viscosity's time-scale similarity)."""
+    keeps the viscosity's time-scale similarity; ``nucleus_rel`` = μ_nucleus/μ − 1 for a
+    concentric nucleus of radius :data:`NUCLEUS_RADIUS` R_cell with the cytoplasm's
+    relaxation time, relative for the same reason)."""
 
     name: str
     label: str
@@ -155,16 +160,30 @@ class Candidate:
             d["dilation_K"] = value
         elif self.name == "film_rel":
             d["film"] = value * mu / R_cell
+        elif self.name == "nucleus_rel":
+            d.update(nucleus_radius=NUCLEUS_RADIUS, nucleus_mu_ratio=1.0 + value, nucleus_lambda_ratio=1.0)
         else:  # pragma: no cover - the library below is closed
             raise KeyError(self.name)
         return Effects(**d)
 
 
+# the loop's nucleus: a concentric sphere of 0.6 R_cell (22 % of the cell volume) standing
+# in for the lobed neutrophil nucleus; an assumption of the candidate, not fitted (its
+# viscosity and its size trade off in aspiration data of one cell size)
+NUCLEUS_RADIUS = 0.6
+
 LIBRARY = (
     Candidate("shear_b", "shear-thinning cytoplasm, power-law index b", 0.8, 0.05),
     Candidate("dilation_K", "tension rising with area dilation, K", 60.0, 1.0),
     Candidate("film_rel", "plasma lubrication film, (μ_p/δ) R_cell/μ", 20.0, 0.5),
+    Candidate("nucleus_rel", f"viscous nucleus ({NUCLEUS_RADIUS:g} R_cell), μ_n/μ − 1", 30.0, 0.5),
 )
+
+
+# effect sizes that matter for the synthetic aspiration design of the tests and of
+# validation/loop_synthetic.py (40–320 Pa, R_p 2 µm, 0.05 µm noise): each makes the base
+# model's χ²/dof several times the noise's
+SYNTHETIC_SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0, "nucleus_rel": 9.0}
 
 
 def candidate(name: str) -> Candidate:
@@ -425,27 +444,31 @@ def _refit_summary(fe, f, base, cand, alpha, moved_by_profile: bool = False) -> 
 
 
 def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float = 0.95,
-                     offsets=(1.0, 2.0, 3.5, 6.0)) -> dict:
+                     offsets=(1.0, 2.0, 3.5, 6.0), extra_levels=()) -> dict:
     """Profile-likelihood interval of one parameter of a fit: the values θ at which the
     conditional minimum of χ² (data and priors, every other parameter re-fitted) rises by
     χ²₁(level) above the fit's. Each side steps out from the MAP by ``offsets`` × the
     Laplace sd until the rise passes the threshold, then interpolates linearly in the
     signed root of the rise; a side that reaches its bound first is reported at the bound
-    (``lo_at_bound``/``hi_at_bound``). A conditional fit below the MAP means the MAP was a
-    local minimum: ``better_fit`` is then True, ``best_x`` holds the parameters of the
-    lowest conditional fit (to refit from), and the interval, measured from the MAP,
-    should not be trusted. About 2 × len(offsets) conditional fits at most."""
+    (``lo_at_bound``/``hi_at_bound``). ``extra_levels`` (e.g. 0.999) are read off the same
+    walk, which then steps on until the highest threshold is passed; they are reported in
+    ``levels`` (keyed by the level as text) next to ``level``'s. A conditional fit below
+    the MAP means the MAP was a local minimum: ``better_fit`` is then True, ``best_x``
+    holds the parameters of the lowest conditional fit (to refit from), and the interval,
+    measured from the MAP, should not be trusted. About 2 × len(offsets) conditional fits
+    at most."""
     m, _, _, sd = f.interval(name, level)
     lo_b, hi_b = prior.bounds[name]
     sd = sd if sd > 0 else max(1e-3 * (hi_b - lo_b), 1e-12)
-    crit = float(stats.chi2.ppf(level, 1))
+    all_levels = [level] + [lv for lv in extra_levels if lv != level]
+    crits = {lv: float(stats.chi2.ppf(lv, 1)) for lv in all_levels}
+    crit_max = max(crits.values())
     total0 = f.chi2 + f.prior_chi2
     seen = [(m, total0)]
     best_x, best_tot = f.x, total0
-    ends = {}
+    ends = {lv: {} for lv in all_levels}
     for side, bound in ((-1, lo_b), (+1, hi_b)):
-        x_prev, prev = f.x, (m, 0.0)
-        ends[side] = (bound, True)
+        x_prev, walk = f.x, [(m, 0.0)]
         for k in offsets:
             th = min(max(m + side * k * sd, lo_b), hi_b)
             g = fit(fwd, prior, x0=x_prev, fixed={name: th})
@@ -453,22 +476,28 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
             seen.append((th, tot))
             if tot < best_tot:
                 best_x, best_tot = g.x, tot
-            rise = tot - total0
-            if rise >= crit:
-                r0, r1 = math.sqrt(max(prev[1], 0.0)), math.sqrt(rise)
-                w = (math.sqrt(crit) - r0) / (r1 - r0) if r1 > r0 else 1.0
-                ends[side] = (prev[0] + w * (th - prev[0]), False)
+            walk.append((th, tot - total0))
+            if tot - total0 >= crit_max or th == bound:  # past every threshold, or at the bound
                 break
-            x_prev, prev = g.x, (th, rise)
-            if th == bound:  # the side reached its bound below the threshold
-                break
-    return dict(name=name, estimate=float(m), lo=float(ends[-1][0]), hi=float(ends[+1][0]),
-                lo_at_bound=bool(ends[-1][1]), hi_at_bound=bool(ends[+1][1]), level=level, threshold=crit,
+            x_prev = g.x
+        for lv, crit in crits.items():
+            ends[lv][side] = (bound, True)
+            for (v0, r0), (v1, r1) in zip(walk[:-1], walk[1:]):
+                if r1 >= crit:
+                    s0, s1 = math.sqrt(max(r0, 0.0)), math.sqrt(r1)
+                    w = (math.sqrt(crit) - s0) / (s1 - s0) if s1 > s0 else 1.0
+                    ends[lv][side] = (v0 + w * (v1 - v0), False)
+                    break
+    by_level = {f"{lv:g}": dict(lo=float(ends[lv][-1][0]), hi=float(ends[lv][+1][0]), threshold=crits[lv],
+                                lo_at_bound=bool(ends[lv][-1][1]), hi_at_bound=bool(ends[lv][+1][1]))
+                for lv in all_levels}
+    main = by_level[f"{level:g}"]
+    return dict(name=name, estimate=float(m), lo=main["lo"], hi=main["hi"], lo_at_bound=main["lo_at_bound"],
+                hi_at_bound=main["hi_at_bound"], level=level, threshold=crits[level], levels=by_level,
                 better_fit=bool(best_tot < total0 - 1e-6), best_x=[float(v) for v in best_x], laplace_sd=float(sd),
                 points=[dict(value=float(v), delta_chi2=float(t - total0)) for v, t in sorted(seen)])
 
 
-# --------------------------------------------------------------------------- trace
 def score(fwd: Forward, base: Fit, cand: Candidate) -> dict:
     """Score test of ``cand`` at its null value around the base fit."""
     data = fwd.data.subset(fwd.data.role == "fit")
@@ -564,10 +593,15 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
 def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
-             profile: bool = True) -> dict:
+             profile: bool = True, discretisation: str | None = None) -> dict:
     """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
     also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
-    ``profile``; about 8 conditional fits)."""
+    ``profile``; about 8 conditional fits). ``discretisation``: a finer resolution than
+    ``resolution`` (e.g. "fine"); the base fit's predictions are recomputed at it once
+    and their difference δ from the fitting resolution's is added to every row's
+    variance (σ² + δ²) before the base model is refitted and tested: the oracle's own
+    discretisation error, which otherwise reads as misfit or biases the fit (report
+    ``discretisation``)."""
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
     if not (data.role == "fit").any():
@@ -576,7 +610,31 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
                   shear_rate_ref=shear_rate_ref)
     say("fitting the base model")
     base = fit(fwd, prior, x0=x0)
-    report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None, partial=None)
+    disc = None
+    if discretisation is not None and discretisation != resolution:
+        say(f"the oracle's discretisation error: the base fit at resolution {discretisation}")
+        coarse_pred = fwd.predict(base.x)
+        fine = Forward(data, (), G=G, edge=edge, resolution=discretisation, indent_resolution=indent_resolution,
+                       shear_rate_ref=shear_rate_ref)
+        fine_pred = fine.predict(base.x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # a log row's δ is relative, as its σ (Measurements): |log(fine/coarse)| × value
+            d_abs = np.where(data.log_scale, np.abs(np.log(fine_pred / coarse_pred)) * data.value,
+                             np.abs(fine_pred - coarse_pred))
+        if not np.all(np.isfinite(d_abs)):
+            raise ValueError(f"the discretisation check at resolution {discretisation} failed on "
+                             f"{int(np.sum(~np.isfinite(d_abs)))} rows")
+        sigma = np.sqrt(data.sigma**2 + d_abs**2)
+        disc = dict(resolution=discretisation, delta=[float(v) for v in d_abs],
+                    rms_delta_over_sigma=float(np.sqrt(np.mean((d_abs / data.sigma) ** 2))),
+                    max_delta_over_sigma=float(np.max(d_abs / data.sigma)), n_fe=fine.n_fe)
+        data = replace(data, sigma=sigma)
+        fwd = replace(fwd, data=data)
+        say(f"discretisation error δ/σ: rms {disc['rms_delta_over_sigma']:.3g}, max {disc['max_delta_over_sigma']:.3g};"
+            " refitting the base model with σ² + δ²")
+        base = fit(fwd, prior, x0=base.x)
+    report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None, partial=None,
+                  discretisation=disc)
     say(f"base χ²/dof = {base.chi2 / base.dof:.3g} (p = {base.p_value:.3g}); tracing {len(library)} candidates")
     scores = sorted((score(fwd, base, c) for c in library), key=lambda s: -s["score"])
     report["candidates"] = scores
@@ -619,12 +677,21 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         fits[cand.name] = (fe, f)
         if summ["explains"] and (best is None or f.chi2 < best["chi2"]):
             best = summ
+    # the refits are the fullest trace (every parameter free): a refitted candidate's rank
+    # uses the χ² its refit removes when that is more than its score or scan found
+    base_total = base.chi2 + base.prior_chi2
+    for s in scores:
+        if s["effect"] in fits:
+            g = fits[s["effect"]][1]
+            s["refit_delta_chi2"] = float(base_total - g.chi2 - g.prior_chi2)
+            s["explained"] = max(s["explained"], s["refit_delta_chi2"])
+    scores.sort(key=lambda s: -s["explained"])
     if best is not None and profile:
         # the chosen effect's interval from its profile likelihood (the Laplace one is too
         # narrow along curved ridges, docs/loop.md)
         fe, f = fits[best["effect"]]
         say(f"profile likelihood of {best['effect']}")
-        pr = profile_interval(fe, prior, f, best["effect"])
+        pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         for _ in range(2):
             # a conditional fit below the MAP: the refit had stopped in a local minimum;
             # move to the better point, refit everything from there and profile again
@@ -639,7 +706,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             i = report["refits"].index(best)
             best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
             report["refits"][i] = best
-            pr = profile_interval(fe, prior, f, best["effect"])
+            pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         best["profile"] = pr
         best["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
     for fe, _ in fits.values():
@@ -662,6 +729,25 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         report["chosen"] = best["effect"]
         report["verdict"] = f"misfit explained by {best['label']}"
         report["after"] = best
+        # other refits that also remove the misfit: is the chosen one clearly better?
+        # ΔAIC of each against the chosen with the se of the pointwise χ² differences
+        fb = fits[best["effect"]][1]
+        rivals = []
+        for r in report["refits"]:
+            if r["effect"] == best["effect"] or not r["explains"]:
+                continue
+            g = fits[r["effect"]][1]
+            d_i = g.resid**2 - fb.resid**2
+            d_aic = float(np.sum(d_i) + 2.0 * (g.k - fb.k))
+            se = float(math.sqrt(len(d_i) * np.var(d_i))) if len(d_i) > 1 else float("nan")
+            rivals.append(dict(effect=r["effect"], label=r["label"], delta_aic_vs_chosen=d_aic, se=se,
+                               distinguished=bool(d_aic > 2.0 * max(se, 1.0))))
+        report["rivals"] = rivals
+        close = [r for r in rivals if not r["distinguished"]]
+        if close:
+            report["verdict"] += "; " + ", ".join(
+                f"{r['label']} fits nearly as well (ΔAIC {r['delta_aic_vs_chosen']:.1f} ± {r['se']:.1f} worse)"
+                for r in close) + ": these data do not tell them apart"
     report["n_fe"] = fwd.n_fe
     return report
 

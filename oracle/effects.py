@@ -11,10 +11,14 @@ physical ingredient of the oracle, not a correction of its outputs:
   γ = γ0 (1 + K (A/A0 − 1)) (:class:`oracle.materials.DilationTension`);
 * ``film`` (Pa·s/m): plasma shear in the gap as a lubrication film, traction
   −(μ_plasma/δ) u on the wetted surface (:class:`oracle.solver.CellSolver` ``film``);
-  e.g. μ_plasma = 1.2 mPa·s in a δ = 10 nm film is 1.2e5 Pa·s/m.
+  e.g. μ_plasma = 1.2 mPa·s in a δ = 10 nm film is 1.2e5 Pa·s/m;
+* ``nucleus_radius`` (fraction of R_cell), ``nucleus_mu_ratio``, ``nucleus_lambda_ratio``:
+  a compound cell (Kan et al. 1998; Tran-Son-Tay et al. 1998), a concentric nucleus with
+  viscosity μ_n = ratio × μ and relaxation time λ_n = ratio × λ, i.e. its own modulus
+  G_n = μ_n/λ_n (:class:`oracle.materials.Compound`). Off when the radius is 0 or both
+  ratios are 1.
 
-Not in the library yet (issue 7 lists them): a nucleus (compound cell) and an
-fMLP-dependent relaxation time.
+Not in the library yet (issue 7 lists it): an fMLP-dependent relaxation time.
 
 :func:`components` turns the dimensional cell and effects into the solver's scaled
 material, tension and film coefficient; it is the one place where they are converted.
@@ -25,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from .materials import DEFAULT_RATE, ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning
+from .materials import DEFAULT_RATE, Compound, ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning
 from .units import ParameterError
 
 
@@ -35,10 +39,15 @@ class Effects:
     shear_rate_ref: float = 1.0  # 1/s
     dilation_K: float = 0.0
     film: float = 0.0  # Pa·s/m (μ_plasma / δ)
+    nucleus_radius: float = 0.0  # / R_cell
+    nucleus_mu_ratio: float = 1.0  # μ_nucleus / μ
+    nucleus_lambda_ratio: float = 1.0  # λ_nucleus / λ (G_nucleus = μ_nucleus / λ_nucleus)
 
     def __post_init__(self):
         checks = (("shear_b", self.shear_b, 0.0, 0.95), ("dilation_K", self.dilation_K, 0.0, 1e3),
-                  ("film", self.film, 0.0, 1e12))
+                  ("film", self.film, 0.0, 1e12), ("nucleus_radius", self.nucleus_radius, 0.0, 0.95),
+                  ("nucleus_mu_ratio", self.nucleus_mu_ratio, 1e-3, 1e4),
+                  ("nucleus_lambda_ratio", self.nucleus_lambda_ratio, 1e-3, 1e4))
         for name, v, lo, hi in checks:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ParameterError(f"effect {name} must be in [{lo:g}, {hi:g}], got {v!r}")
@@ -46,11 +55,16 @@ class Effects:
             raise ParameterError(f"shear_rate_ref must be a positive rate in 1/s, got {self.shear_rate_ref!r}")
 
     @property
+    def nucleus(self) -> bool:
+        return self.nucleus_radius > 0.0 and (self.nucleus_mu_ratio != 1.0 or self.nucleus_lambda_ratio != 1.0)
+
+    @property
     def is_null(self) -> bool:
-        return self.shear_b == 0.0 and self.dilation_K == 0.0 and self.film == 0.0
+        return self.shear_b == 0.0 and self.dilation_K == 0.0 and self.film == 0.0 and not self.nucleus
 
     def active(self) -> list[str]:
-        return [n for n in ("shear_b", "dilation_K", "film") if getattr(self, n) != 0.0]
+        on = [n for n in ("shear_b", "dilation_K", "film") if getattr(self, n) != 0.0]
+        return on + (["nucleus"] if self.nucleus else [])
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -74,7 +88,16 @@ def components(mu: float, G: float, gamma: float, effects: Effects | None, stres
     e = effects or Effects()
     time_ref = mu / stress_ref
     G_s = G / stress_ref if math.isfinite(G) else math.inf
-    if e.shear_b > 0.0:
+    if e.nucleus and e.shear_b > 0.0:
+        raise ParameterError("a shear-thinning compound cell is not implemented: switch on the nucleus or "
+                             "shear-thinning, not both")
+    if e.nucleus:
+        mu_n = e.nucleus_mu_ratio
+        G_n = mu_n / e.nucleus_lambda_ratio * G_s if math.isfinite(G_s) else math.inf
+        # nucleus radius as a fraction of the resting cell radius, √(area0/4π) scaled
+        material = Compound(1.0, G_s, e.nucleus_radius * math.sqrt(area0 / (4.0 * math.pi)), mu_n, G_n,
+                            objective_rate)
+    elif e.shear_b > 0.0:
         material = ShearThinning(1.0, G_s, e.shear_b, e.shear_rate_ref * time_ref, rate=objective_rate)
     else:
         material = Newtonian(1.0) if math.isinf(G_s) else Maxwell(1.0, G_s, objective_rate)

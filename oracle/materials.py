@@ -389,3 +389,84 @@ class DilationTension:
 
     def scaled(self, stress_ref: float, length_ref: float) -> "DilationTension":
         return DilationTension(self.gamma0 / (stress_ref * length_ref), self.K, self.area0 / length_ref**2)
+
+
+@dataclass(frozen=True)
+class Compound:
+    """A compound cell (Kan et al. 1998; Tran-Son-Tay et al. 1998): a nucleus of radius
+    ``radius`` (scaled units), concentric with the resting cell, inside the cytoplasm;
+    each phase a Maxwell body (:class:`Maxwell`, either objective rate) with its own μ
+    and G, or a Newtonian liquid (both G infinite).
+
+    The nucleus is a material region made of whole elements: at the start those whose
+    centroid lies inside the sphere (the solver refines the mesh to the surface's size h
+    along it), so the interface runs along element edges, where the P2 velocity may kink.
+    The solver carries the phase φ (1 in the nucleus, 0 outside) at the quadrature points
+    (``CellState.phase``), which move with the material between remeshes; on remeshing it
+    is transferred with the stress and made whole per new element again at its volume.
+    The interface is thus a staircase of element edges (the compound drop's relaxation
+    rate converges to its closed form at about first order in h,
+    docs/validation/compound_drop.md). The step coefficients are :class:`Maxwell`'s with
+    each element's μ and G (linear in φ, which is 0 or 1).
+
+    Limits: ``radius`` = 0, or a nucleus equal to the cytoplasm, is the homogeneous cell
+    exactly (φ does not enter); ``radius`` beyond the cell is a homogeneous cell of the
+    nucleus's properties.
+    """
+
+    mu: float
+    G: float
+    radius: float
+    mu_nucleus: float
+    G_nucleus: float
+    rate: str = DEFAULT_RATE
+
+    has_history = True
+    rate_dependent = False
+    phase_dependent = True
+
+    def __post_init__(self):
+        check_rate(self.rate)
+        for name, v in (("mu", self.mu), ("mu_nucleus", self.mu_nucleus)):
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if not (self.radius >= 0 and math.isfinite(self.radius)):
+            raise ValueError(f"nucleus radius must be non-negative and finite, got {self.radius!r}")
+        if math.isfinite(self.G) != math.isfinite(self.G_nucleus) or not (self.G > 0 and self.G_nucleus > 0):
+            raise ValueError("cytoplasm and nucleus moduli must both be positive, and both finite (Maxwell) or both "
+                             f"infinite (Newtonian); got G = {self.G!r}, G_nucleus = {self.G_nucleus!r}")
+
+    def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
+        return convect_stress(tau, grad, dt, self.rate)
+
+    @property
+    def homogeneous(self) -> bool:
+        """No nucleus to speak of (radius 0, or the cytoplasm's μ and G)."""
+        return self.radius == 0.0 or (self.mu_nucleus == self.mu and self.G_nucleus == self.G)
+
+    def initial_phase(self, xq: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """φ at quadrature points ``xq`` (2, ...) of the resting cell centred at ``centre`` (r, z)."""
+        d = np.hypot(xq[0] - centre[0], xq[1] - centre[1])
+        return (d < self.radius).astype(float)
+
+    def viscosity(self, grad, phase=None):
+        if phase is None:
+            return self.mu
+        return self.mu + (self.mu_nucleus - self.mu) * phase
+
+    def coefficients(self, dt: float, grad, phase=None):
+        """(μ_eff, β) per point, as :meth:`ShearThinning.coefficients`."""
+        mu = self.viscosity(grad, phase)
+        if not math.isfinite(self.G):
+            return mu, 0.0
+        G = self.G if phase is None else self.G + (self.G_nucleus - self.G) * phase
+        lam = mu / G
+        return mu * dt / (lam + dt), lam / (lam + dt)
+
+    def effective_viscosity(self, dt: float, grad=None):
+        return self.coefficients(dt, grad)[0]
+
+    def scaled(self, stress_ref: float, time_ref: float, length_ref: float = 1.0) -> "Compound":
+        s = stress_ref * time_ref
+        return Compound(self.mu / s, self.G / stress_ref, self.radius / length_ref, self.mu_nucleus / s,
+                        self.G_nucleus / stress_ref, self.rate)

@@ -390,13 +390,16 @@ def _nearest_non_adjacent(X: np.ndarray) -> tuple[float, int]:
 
 
 def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 0.0,
-                    h_interior: float | None = None) -> CellMesh:
+                    h_interior: float | None = None, size_points: tuple | None = None) -> CellMesh:
     """Triangulate the region bounded by a free-surface chain and the axis with gmsh.
 
     The chain edges are kept as they are (one element edge each). Inside, the element
     size at x is min(h_interior, min_i(h_i + grading |x - X_i|)) over the chain
     vertices X_i with sizes ``h_vertices``: the mesh coarsens away from the free surface
     (where the flow is smooth) at the given rate. ``grading = 0`` keeps the chain's sizes.
+    ``size_points`` = (X (2, k), h (k,)): interior points that join the chain vertices as
+    sources of that size field (e.g. along a compound cell's nucleus interface; used only
+    with ``grading > 0``).
     """
     X = curve.X
     n = X.shape[1]
@@ -425,8 +428,12 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 
         ny = int((X[1].max() + g - y0) / g) + 2
         gx = x0 + g * np.arange(nx)
         gy = y0 + g * np.arange(ny)
-        d = np.hypot(gx[:, None, None] - X[0][None, None, :], gy[None, :, None] - X[1][None, None, :])
-        table = np.minimum(h_cap, np.min(hv[None, None, :] + grading * d, axis=2)).tolist()
+        src, hs = X, hv
+        if size_points is not None and np.size(size_points[1]):
+            src = np.concatenate([X, np.asarray(size_points[0], dtype=float)], axis=1)
+            hs = np.concatenate([hv, np.asarray(size_points[1], dtype=float)])
+        d = np.hypot(gx[:, None, None] - src[0][None, None, :], gy[None, :, None] - src[1][None, None, :])
+        table = np.minimum(h_cap, np.min(hs[None, None, :] + grading * d, axis=2)).tolist()
 
         def size(dim, tag, x, y, z, lc):
             fx = min(max((x - x0) / g, 0.0), nx - 1.000001)

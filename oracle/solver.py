@@ -150,6 +150,9 @@ class CellState:
     # at the quadrature points of this mesh, from the last step
     tau: np.ndarray | None = None
     grad: np.ndarray | None = None
+    # a compound cell (materials.Compound): the nucleus volume fraction (ne, nq) at the
+    # quadrature points of this mesh, carried with the material
+    phase: np.ndarray | None = None
 
 
 @dataclass
@@ -293,15 +296,60 @@ class CellSolver:
         h_new = np.interp(s_new, s, h_v)
         return self._mesh(new_curve, h_new)
 
-    def _mesh(self, curve: ChainCurve, h_vertices: np.ndarray) -> CellMesh:
+    def _mesh(self, curve: ChainCurve, h_vertices: np.ndarray, size_points=None) -> CellMesh:
         res = self.res
-        return mesh_from_curve(curve, h_vertices, grading=res.grading, h_interior=res.interior_factor * res.h)
+        return mesh_from_curve(curve, h_vertices, grading=res.grading, h_interior=res.interior_factor * res.h,
+                               size_points=size_points)
+
+    def _interface_points(self, p: np.ndarray, t: np.ndarray, phase: np.ndarray):
+        """A compound cell's nucleus interface as size sources for the next mesh: the
+        vertices shared by nucleus and cytoplasm elements, with size h (without them the
+        interior grading would make the interface elements twice as large as the
+        surface's, and the staircase interface the dominant error)."""
+        ph = phase[:, 0]
+        nv = p.shape[1]
+        hi = np.zeros(nv, dtype=bool)
+        lo = np.zeros(nv, dtype=bool)
+        hi[t[:, ph > 0.5].ravel()] = True
+        lo[t[:, ph <= 0.5].ravel()] = True
+        on = np.flatnonzero(hi & lo)
+        return p[:, on], np.full(len(on), self.res.h)
 
     def initial_state(self, curve: ChainCurve) -> CellState:
         # two passes: spacing from the given curve, then from the redistributed one
         mesh = self.remesh(curve)
         mesh = self.remesh(mesh.curve)
-        return CellState(mesh=mesh, t=0.0, volume0=mesh.volume())
+        phase = None
+        if getattr(self.material, "phase_dependent", False):
+            # the nucleus, concentric with the resting cell (its volume centroid on the axis)
+            geo = mesh._cache.get("geo") or self.space(mesh).geometry(mesh.p, mesh.mid)
+            mesh._cache["geo"] = geo
+            xq = self._quadrature_points(mesh, geo)
+            W = geo["W"]
+            centre = np.array([0.0, float(np.sum(xq[1] * W) / np.sum(W))])
+            # whole elements: the element whose centroid lies inside is nucleus (the
+            # interface runs along element edges, where P2 velocities may kink; an
+            # interface through elements would stiffen every element it cuts)
+            # a mesh with size h along the sphere, then the phase on it
+            nb = max(int(math.ceil(math.pi * self.material.radius / self.res.h)), 2)
+            th_ = np.linspace(0.0, math.pi, nb + 1)
+            ring = np.stack([self.material.radius * np.sin(th_), centre[1] - self.material.radius * np.cos(th_)])
+            if self.material.radius < 1.0 and not self.material.homogeneous:
+                mesh = self._mesh(mesh.curve, self.target_spacing(mesh.curve, None),
+                                  size_points=(ring, np.full(ring.shape[1], self.res.h)))
+                geo = self.space(mesh).geometry(mesh.p, mesh.mid)
+                mesh._cache["geo"] = geo
+                xq = self._quadrature_points(mesh, geo)
+                W = geo["W"]
+            xc = np.sum(xq * W, axis=2) / np.sum(W, axis=1)
+            phase = np.repeat(self.material.initial_phase(xc, centre)[:, None], W.shape[1], axis=1)
+        return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase)
+
+    def _quadrature_points(self, mesh: CellMesh, geo) -> np.ndarray:
+        """(2, ne, nq) positions of a mesh's quadrature points (on its curved elements)."""
+        th = self.space(mesh)
+        _, _, N, _, _ = reference()
+        return np.einsum("aie,iq->aeq", geo["xn"][:, th.enodes], N)
 
     # ------------------------------------------------------------------ one step
     def space(self, mesh: CellMesh) -> TaylorHood:
@@ -388,6 +436,8 @@ class CellSolver:
         rate, until they agree to ``picard_tol`` in log μ (counted in
         ``picard_iterations``); the stress of the accepted iterate is the one it solved."""
         if not getattr(self.material, "rate_dependent", False):
+            if getattr(self.material, "phase_dependent", False):
+                return self._step(state, dt, self.material.coefficients(dt, None, state.phase))
             return self._step(state, dt, None)
         g = state.grad
         for it in range(1, self.picard_max + 1):
@@ -640,23 +690,28 @@ class CellSolver:
                 except MeshError:
                     pass
         if mesh is None:
-            mesh = self._mesh(new_curve, h_v)
+            size_points = None
+            if history and state.phase is not None and not self.material.homogeneous:
+                size_points = self._interface_points(state.mesh.p + dt * res.u_vertices, state.mesh.t, state.phase)
+            mesh = self._mesh(new_curve, h_v, size_points)
             self.n_remeshes += 1
             mesh = self._relax_curved_elements(mesh)
             # still distorted: refuse the step (the driver retries it smaller)
             mesh._cache["geo"] = self.space(mesh).geometry(mesh.p, mesh.mid)
         tau = grad = None
+        phase = state.phase
         if history:
             if mesh.t is state.mesh.t:
                 tau, grad = res.tau, res.grad
             else:
-                tau, grad = self._transfer(state.mesh, res, mesh)
+                tau, grad, phase = self._transfer(state.mesh, res, mesh, state.phase)
         return CellState(mesh=mesh, t=state.t + dt, volume0=state.volume0, contact=self._map_contact(state, mesh, res),
-                         volume_ref=V_target, tau=tau, grad=grad)
+                         volume_ref=V_target, tau=tau, grad=grad, phase=phase)
 
-    def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh):
-        """Carry the quadrature-point stress and velocity gradient from the (moved) old
-        mesh to a new triangulation. In each old element the six quadrature values
+    def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh, phase: np.ndarray | None = None):
+        """Carry the quadrature-point stress and velocity gradient (and a compound cell's
+        nucleus fraction ``phase``, made whole per new element by :func:`_whole_elements`)
+        from the (moved) old mesh to a new triangulation. In each old element the six quadrature values
         define a unique quadratic (the degree-4 rule has six points), which is evaluated
         at the new quadrature points that element contains (point location on the old
         straight triangles; a point just outside, near the curved surface, takes the
@@ -665,19 +720,22 @@ class CellSolver:
         ``n_transfers``."""
         self.n_transfers += 1
         p_old = old.p + res.dt * res.u_vertices  # the old mesh at the end of the step
-        vals = np.concatenate([res.tau, res.grad], axis=-1)  # (ne, nq, 9)
+        vals = np.concatenate([res.tau, res.grad] + ([phase[..., None]] if phase is not None else []),
+                              axis=-1)  # (ne, nq, 9 or 10)
         coef = np.einsum("kq,eqc->ekc", _quad_to_p2(), vals)  # P2 nodal values per element
         th_new = self.space(new)
         geo_new = new._cache.get("geo") or th_new.geometry(new.p, new.mid)
-        _, _, N, _, _ = reference()
-        xq = np.einsum("aie,iq->aeq", geo_new["xn"][:, th_new.enodes], N)  # (2, ne', nq)
+        xq = self._quadrature_points(new, geo_new)  # (2, ne', nq)
         pts = xq.reshape(2, -1)
         lam, tri = _locate(p_old, old.t, pts)
         phi = _p2_basis(lam[1], lam[2])  # (6, m) at the reference coordinates
         out = np.einsum("km,mkc->mc", phi, coef[tri])
         out = out.reshape(xq.shape[1], xq.shape[2], -1)
         new._cache["geo"] = geo_new
-        return out[..., :4], out[..., 4:]
+        # the old phase is whole per element, so at each new point it is 0 or 1: the old
+        # element's; made whole per new element at the volume it integrates to
+        phase_new = _whole_elements(np.clip(out[..., 9], 0.0, 1.0), geo_new["W"], None) if phase is not None else None
+        return out[..., :4], out[..., 4:9], phase_new
 
     max_sagitta = 0.15  # mid-node offset from the chord, as a fraction of the chord
 
@@ -778,6 +836,23 @@ class CellSolver:
         old_pts = _chain_node_points(state.mesh.curve) + res.dt * res.u_nodes
         d = (new_pts[0][:, None] - old_pts[0][None, :]) ** 2 + (new_pts[1][:, None] - old_pts[1][None, :]) ** 2
         return old[np.argmin(d, axis=1)]
+
+
+def _whole_elements(phase_q: np.ndarray, W: np.ndarray, target: float | None) -> np.ndarray:
+    """A phase field at quadrature points (ne, nq) made whole per element: the elements
+    with the largest share of the phase are taken, in that order, until their (weighted)
+    volume is closest to ``target`` (the phase's volume before; default the field's own
+    integral), so remeshing neither smears the interface nor changes the phase's volume
+    by more than one element."""
+    vol_e = np.sum(W, axis=1)
+    share = np.sum(phase_q * W, axis=1) / vol_e
+    target = float(np.sum(share * vol_e)) if target is None else target
+    order = np.argsort(-share, kind="stable")
+    cum = np.cumsum(vol_e[order])
+    k = int(np.argmin(np.abs(np.concatenate([[0.0], cum]) - target)))
+    out = np.zeros(len(vol_e))
+    out[order[:k]] = 1.0
+    return np.repeat(out[:, None], W.shape[1], axis=1)
 
 
 def _p2_basis(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ import pytest
 
 from oracle.effects import Effects, components
 from oracle.experiments.aspiration import aspirate, run_aspiration
-from oracle.materials import (ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning,
+from oracle.materials import (Compound, ConstantTension, DilationTension, Maxwell, Newtonian, ShearThinning,
                               integrate_homogeneous_rate_law, shear_rate, uniaxial_extension_closed_form)
 from oracle.units import ParameterError
 
@@ -120,7 +120,9 @@ def test_components_are_the_papers_model_when_all_effects_are_off():
 
 
 @pytest.mark.parametrize("bad", [dict(shear_b=-0.1), dict(shear_b=1.0), dict(dilation_K=float("nan")),
-                                 dict(film=-1.0), dict(shear_rate_ref=0.0)])
+                                 dict(film=-1.0), dict(shear_rate_ref=0.0), dict(nucleus_radius=1.2),
+                                 dict(nucleus_radius=0.5, nucleus_mu_ratio=0.0),
+                                 dict(nucleus_lambda_ratio=float("inf"))])
 def test_bad_effect_parameters_are_refused(bad):
     with pytest.raises(ParameterError):
         Effects(**bad)
@@ -128,7 +130,7 @@ def test_bad_effect_parameters_are_refused(bad):
 
 def test_unknown_effect_name_is_refused():
     with pytest.raises(ParameterError, match="unknown effect"):
-        Effects.from_dict({"nucleus_radius": 0.5})
+        Effects.from_dict({"adhesion": 0.5})
 
 
 def test_maxwell_cell_well_above_its_modulus_snaps_into_the_pipette():
@@ -141,3 +143,69 @@ def test_maxwell_cell_well_above_its_modulus_snaps_into_the_pipette():
     slow = aspirate(2e-6, 4e-6, 98.0, 31.6, 31e-6, G=189.0, resolution="coarse")
     assert slow.status == "entered" and not slow.scaled.reason.startswith("elastic")
     assert 0.5 * 31.6 < slow.mu_app < 2 * 31.6  # flows in as a viscous drop: μ_app ≈ μ
+
+
+# ------------------------------------------------------------------ nucleus (compound cell)
+def _entry(material, G_star=math.inf):
+    return run_aspiration(0.47, 0.25, 0.1, resolution="coarse", material=material, G_star=G_star).entry_time_star
+
+
+def test_nucleus_limits_are_the_homogeneous_cell():
+    base = _entry(Newtonian(1.0))
+    # a nucleus like the cytoplasm, or of no size, does not enter: the same run to the bit
+    assert _entry(Compound(1.0, math.inf, 0.6, 1.0, math.inf)) == base
+    assert _entry(Compound(1.0, math.inf, 0.0, 10.0, math.inf)) == base
+    assert _entry(Compound(1.0, 5.0, 0.6, 1.0, 5.0)) == _entry(Maxwell(1.0, 5.0))
+    # a nucleus enclosing the cell is a homogeneous cell of its viscosity (t ∝ μ)
+    assert _entry(Compound(1.0, math.inf, 2.0, 3.0, math.inf)) == pytest.approx(_entry(Newtonian(3.0)), rel=1e-8)
+
+
+def test_a_viscous_nucleus_slows_the_entry_and_shifts_it_late():
+    t = [_entry(Compound(1.0, math.inf, 0.6, k, math.inf)) for k in (1.0, 3.0, 10.0)]
+    assert t[0] < t[1] < t[2] < 3.0 * t[0]  # slower, but less than a cell 3x as viscous throughout
+    # the drag comes late, when the nucleus reaches the mouth: L_p early in the entry is
+    # relatively further along than the homogeneous cell's
+    r1 = run_aspiration(0.47, 0.25, 0.1, resolution="coarse", material=Newtonian(1.0))
+    rn = run_aspiration(0.47, 0.25, 0.1, resolution="coarse", material=Compound(1.0, math.inf, 0.6, 10.0, math.inf))
+    f = 0.2
+    assert np.interp(f * rn.t_star[-1], rn.t_star, rn.Lp) > np.interp(f * r1.t_star[-1], r1.t_star, r1.Lp)
+
+
+def test_compound_drop_relaxes_at_its_closed_form_rate():
+    """l = 2 relaxation of a drop with a core ten times as viscous (q = 0.6): the closed
+    form of validation/drop_theory.py, approached from below at first order in h
+    (docs/validation/compound_drop.md: -8.3 % coarse, -4.2 % default, -2.5 % fine)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
+    from drop_theory import decay_rate_compound
+
+    from oracle.experiments.drop import run_relax
+
+    kappa, q = 10.0, 0.6
+    assert decay_rate_compound(1.0, q) == pytest.approx(20 / 19) and decay_rate_compound(kappa, 0.0) == pytest.approx(20 / 19)
+    exact = decay_rate_compound(kappa, q)
+    err = {}
+    for res in ("coarse", "default"):
+        r = run_relax(2, 0.01, resolution=res, material=Compound(1.0, math.inf, q, kappa, math.inf))
+        err[res] = r.decay_rate / exact - 1.0
+    assert -0.06 < err["default"] < 0.0 and err["coarse"] < err["default"]  # converging from below
+    assert exact < run_relax(2, 0.01, resolution="coarse").decay_rate  # the core slows it
+
+
+def test_components_build_the_compound_cell():
+    e = Effects(nucleus_radius=0.6, nucleus_mu_ratio=5.0, nucleus_lambda_ratio=2.0)
+    assert e.active() == ["nucleus"] and not e.is_null
+    assert Effects(nucleus_radius=0.6).is_null and Effects(nucleus_mu_ratio=5.0).is_null
+    m, _, _ = components(100.0, 400.0, 27e-6, e, stress_ref=50.0, length_ref=4e-6, area0=4 * math.pi)
+    assert isinstance(m, Compound) and m.radius == pytest.approx(0.6)
+    assert m.mu_nucleus == pytest.approx(5.0 * m.mu) and m.G_nucleus == pytest.approx(m.G * 5.0 / 2.0)
+    # the nucleus radius is a fraction of the resting cell's, whatever the length unit
+    m2, _, _ = components(100.0, 400.0, 27e-6, e, stress_ref=50.0, length_ref=2e-6, area0=16 * math.pi)
+    assert m2.radius == pytest.approx(1.2)
+    with pytest.raises(ParameterError, match="not both"):
+        components(100.0, math.inf, 27e-6, Effects(shear_b=0.3, nucleus_radius=0.6, nucleus_mu_ratio=3.0),
+                   stress_ref=50.0, length_ref=4e-6, area0=4 * math.pi)
+    with pytest.raises(ValueError, match="both finite"):
+        Compound(1.0, 5.0, 0.6, 3.0, math.inf)

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from inference.data import DataError
-from inference.loop import LIBRARY, read_measurements, run_loop, synthetic_aspiration
+from inference.loop import (LIBRARY, SYNTHETIC_SIZES, candidate, read_measurements, run_loop,
+                            synthetic_aspiration)
 from oracle.effects import Effects
 from oracle.materials import ShearThinning
 
-# sizes that matter (base χ²/dof several times the noise's) for the synthetic design
-SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0}
+SIZES = SYNTHETIC_SIZES  # sizes that matter (base χ²/dof several times the noise's)
 MU, R_CELL = 100.0, 4.25e-6
 # frames per aspiration curve (free: one FE run gives the whole curve). With 16 the fitted
 # rows have 61 degrees of freedom after a refit, so a correct model exceeds χ²/dof = 1.5 by
@@ -23,9 +23,7 @@ N_T = 16
 
 
 def _effects(name, value):
-    if name == "film_rel":
-        return Effects(film=value * MU / R_CELL)
-    return Effects(**{name: value})
+    return candidate(name).effects(value, MU, R_CELL, Effects())
 
 
 def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
@@ -49,7 +47,12 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     # profile that finds a better fit than the refit's moves the fit there and profiles again
     prof = after["profile"]
     assert prof["lo"] <= p["median"] <= prof["hi"] and not prof["better_fit"], (case, p, prof)
-    assert p["lo95_profile"] <= truth <= p["hi95_profile"], (case, p, prof)
+    # recovered: a correct 95 % interval misses the truth in 5 % of noise draws, so a test
+    # on one random draw asserts the 99.9 % profile interval (a miss in 0.1 % of draws);
+    # the 95 % coverage over repeated draws is measured by validation/loop_synthetic.py.
+    # (CI once drew b: 0.3 [0.3014, 0.3230] at 95 %, noise seed 348135102.)
+    wide = prof["levels"]["0.999"]
+    assert max(wide["lo"], 0.0) <= truth <= wide["hi"], (case, p, prof)
 
 
 def test_base_model_data_give_no_misfit_and_no_effect():
@@ -132,9 +135,14 @@ def test_profile_interval_of_a_linear_model_is_the_laplace_interval():
     prior = default_prior()
     f = fit(fwd, prior, x0=np.array([1.5, 0.1]))
     m, lo, hi, sd = f.interval("shear_b")
-    pr = profile_interval(fwd, prior, f, "shear_b")
+    pr = profile_interval(fwd, prior, f, "shear_b", extra_levels=(0.999,))
     assert not (pr["lo_at_bound"] or pr["hi_at_bound"] or pr["better_fit"])
     assert pr["lo"] == pytest.approx(lo, abs=0.02 * sd) and pr["hi"] == pytest.approx(hi, abs=0.02 * sd)
+    # the 99.9 % interval, read off the same walk, is the Laplace one at z = 3.29
+    wide = pr["levels"]["0.999"]
+    z = 3.2905
+    assert wide["lo"] == pytest.approx(m - z * sd, abs=0.03 * sd) and wide["hi"] == pytest.approx(m + z * sd, abs=0.03 * sd)
+    assert pr["levels"]["0.95"]["lo"] == pr["lo"]
     # held at a value, the conditional fit keeps it and re-fits the other parameter
     g = fit(fwd, prior, x0=f.x, fixed={"shear_b": 0.5})
     assert g.x[1] == 0.5 and g.cov[1, 1] == 0.0 and g.chi2 > f.chi2

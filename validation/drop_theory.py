@@ -118,6 +118,22 @@ def decay_rate_viscosity_ratio(l, lam) -> float:
     return float(out) if out.ndim == 0 else out
 
 
+def decay_rate_compound(kappa, q) -> float:
+    """l = 2 decay rate ``sigma mu R / gamma`` of a compound drop: a concentric core of
+    radius ``q R`` and viscosity ``kappa mu`` inside a shell of viscosity ``mu`` bounded by
+    the tension ``gamma``, no tension on the core's surface, inviscid surrounding
+    (Stokes flow; :func:`derive_symbolic_compound` derives it and asserts its limits:
+    20/19 for ``kappa = 1`` or ``q = 0``, 20/(19 kappa) for ``q = 1``)."""
+    k, q = np.asarray(kappa, dtype=float), np.asarray(q, dtype=float)
+    num = -20.0 * (38 * k**2 * q**10 - 95 * k**2 * q**7 + 95 * k**2 * q**3 - 38 * k**2 - 76 * k * q**10
+                   + 5 * k * q**7 - 15 * k * q**3 - 89 * k + 38 * q**10 + 90 * q**7 - 80 * q**3 - 48)
+    den = (912 * k**2 * q**10 + 3800 * k**2 * q**7 - 6384 * k**2 * q**5 + 4275 * k**2 * q**3 + 722 * k**2
+           - 1824 * k * q**10 - 200 * k * q**7 + 1008 * k * q**5 - 675 * k * q**3 + 1691 * k + 912 * q**10
+           - 3600 * q**7 + 5376 * q**5 - 3600 * q**3 + 912)
+    out = num / den
+    return float(out) if out.ndim == 0 else out
+
+
 # ---------------------------------------------------------------------------
 # Symbolic derivations (sympy imported lazily)
 # ---------------------------------------------------------------------------
@@ -310,6 +326,53 @@ def derive_symbolic_viscosity_ratio():
     lim = sp.limit(rate * lam, lam, sp.oo)  # units gamma/(mu_in R)
     target = l * (l + 2) * (2 * l + 1) / (2 * (2 * l**2 + 4 * l + 3))
     assert sp.simplify(lim - target) == 0
+    return rate
+
+
+def derive_symbolic_compound():
+    """l = 2 decay rate of a compound drop (:func:`decay_rate_compound`), derived with
+    the same toolkit: core ``r < qR`` of viscosity ``kappa mu`` with the regular solution
+    ``(A r^3 + B r^5)``, shell ``qR < r < R`` of viscosity ``mu`` with all four
+    ``(C r^3 + D r^5 + E r^-2 + F r^0)``; at ``r = qR`` velocity and traction continuous
+    (no tension on the core: to first order its shape does not enter), at ``r = R`` zero
+    shear stress, the normal stress balancing the tension and the kinematic condition.
+    Returns ``sigma mu R / gamma`` in ``kappa`` and ``q``; asserts the limits and that
+    :func:`decay_rate_compound` is the same expression."""
+    T = _spherical_toolkit()
+    sp, r, x, l, P, s = T["sp"], T["r"], T["x"], T["l"], T["P"], T["s"]
+    R, mu, gam, eps, kap, q = sp.symbols("R mu gamma epsilon kappa q", positive=True)
+    A, B, C, D, E, F, epsdot = sp.symbols("A B C D E F epsdot")
+    a, mn = q * R, kap * mu
+    uri, uti = T["velocity"](A * r ** (l + 1) + B * r ** (l + 3))
+    urs, uts = T["velocity"](C * r ** (l + 1) + D * r ** (l + 3) + E * r ** (-l) + F * r ** (2 - l))
+    _, pi_ = T["stokes_pressure"](uri, uti, mn, B, l)
+    _, pD = T["stokes_pressure"](*T["velocity"](D * r ** (l + 3)), mu, D, l)
+    _, pF = T["stokes_pressure"](*T["velocity"](F * r ** (2 - l)), mu, F, -l - 1)
+    srri, srti = T["stresses"](uri, uti, pi_, mn)
+    srrs, srts = T["stresses"](urs, uts, pD + pF, mu)
+    kap1 = eps * (l - 1) * (l + 2) * P(x) / R  # asserted in derive_symbolic()
+    red = T["reduce_leg"]
+    Pp = s * P(x).diff(x)
+    eqs = [
+        red((uri - urs).subs(r, a)) / P(x),
+        red((uti - uts).subs(r, a)) / Pp,
+        red((srti - srts).subs(r, a)) / Pp,
+        red((srri - srrs).subs(r, a)) / P(x),
+        red(srts.subs(r, R)) / Pp,
+        red((srrs + gam * kap1).subs(r, R)) / P(x),
+        red((urs - R * epsdot * P(x)).subs(r, R)) / P(x),
+    ]
+    eqs = [sp.simplify(e.subs(l, 2)) for e in eqs]
+    for e in eqs:
+        assert not e.has(x)
+    sol = sp.solve(eqs, [A, B, C, D, E, F, epsdot], dict=True)
+    assert len(sol) == 1
+    rate = sp.factor(sp.simplify(-sol[0][epsdot] / eps * mu * R / gam))
+    assert sp.simplify(rate.subs(kap, 1) - sp.Rational(20, 19)) == 0
+    assert sp.simplify(rate.subs(q, 0) - sp.Rational(20, 19)) == 0
+    assert sp.simplify(rate.subs(q, 1) - sp.Rational(20, 19) / kap) == 0
+    for kv, qv in ((3, 0.6), (10, 0.3), (0.5, 0.8)):
+        assert abs(float(rate.subs({kap: kv, q: qv})) - decay_rate_compound(kv, qv)) < 1e-12
     return rate
 
 
@@ -518,6 +581,10 @@ def _main():
             ref = float(rate.subs({lsym: l, lam: lv}))
             assert abs(decay_rate_viscosity_ratio(l, lv) - ref) < 1e-12 * ref
     print("  decay_rate_viscosity_ratio agrees with it")
+
+    rate = derive_symbolic_compound()
+    print("\ncompound drop (core radius q R, viscosity kappa mu), l = 2: sigma mu R/gamma =", rate)
+    print("  limits kappa = 1, q = 0 (20/19) and q = 1 (20/(19 kappa)) asserted; decay_rate_compound agrees")
 
     print("\nfull linear problem with inertia, slow real root s mu R/gamma:")
     for l in (2, 3):

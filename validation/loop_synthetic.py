@@ -1,18 +1,22 @@
 """The closed loop on synthetic data with an undeclared effect (issue 7 acceptance).
 
     python validation/loop_synthetic.py [--part all|effects|controls|report] [--data-resolution fine]
-                                        [--fit-resolution default] [--seeds 2] [--controls 20] [--workers 2]
+                                        [--fit-resolution default] [--discretisation fine] [--n-times 16]
+                                        [--seeds 2] [--controls 20] [--workers 2]
 
 ``--part effects`` (the effects and the out-of-library case) and ``--part controls`` can run
 apart (each writes docs/validation/loop_synthetic_<part>.json); ``--part report`` merges them.
 
 For every effect of the library, data are made by the oracle with that effect switched on
-(at a size that matters), L_p(t) at six times for each of 40, 80, 160, 320 Pa (fitted) and
-240 Pa (held out), noise 0.05 µm; the loop sees only the data. The control repeats the
+(at a size that matters, ``inference.loop.SYNTHETIC_SIZES``), L_p(t) at 16 times for each of
+40, 80, 160, 320 Pa (fitted) and 240 Pa (held out), noise 0.05 µm; the loop sees only the data. The control repeats the
 base model with new noise; the out-of-library case is a shear-thickening cytoplasm
 (b = −0.3), which no candidate of the library (whose shear effect thins) can produce.
 The data are made at a finer resolution than the loop fits with, so the discretisation
-error is part of what the loop must live with.
+error is part of what the loop must live with; ``--discretisation fine`` has the loop
+estimate it at its base fit and add it to the variance (``run_loop(discretisation=...)``).
+Here that resolution is the data's own, so the estimate is exact at the base point: real
+data have no such luxury (the fine oracle's own error is then the unknown left).
 
 Outputs: docs/validation/loop_synthetic.{md,json}
 """
@@ -33,7 +37,6 @@ sys.path.insert(0, str(ROOT / "validation"))
 
 from _report import OUT, write_outputs  # noqa: E402
 
-SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0}
 MU, R_CELL = 100.0, 4.25e-6
 
 
@@ -66,34 +69,38 @@ def _one(task):
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from inference.loop import run_loop, synthetic_aspiration
+    from inference.loop import SYNTHETIC_SIZES, candidate, run_loop, synthetic_aspiration
     from oracle.effects import Effects
 
-    kind, effect, seed, data_res, fit_res = task
+    kind, effect, seed, data_res, fit_res, disc, n_times = task
     t0 = time.perf_counter()
-    kw = dict(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed)
+    kw = dict(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times)
     if kind == "effect":
-        truth = SIZES[effect]
-        eff = Effects(film=truth * MU / R_CELL) if effect == "film_rel" else Effects(**{effect: truth})
-        data = synthetic_aspiration(effects=eff, **kw)
+        truth = SYNTHETIC_SIZES[effect]
+        data = synthetic_aspiration(effects=candidate(effect).effects(truth, MU, R_CELL, Effects()), **kw)
     elif kind == "control":
         truth, data = None, synthetic_aspiration(**kw)
     else:
         truth, data = None, synthetic_aspiration(material=_thickening, label="thickening", **kw)
-    rep = run_loop(data, resolution=fit_res)
+    rep = run_loop(data, resolution=fit_res, discretisation=disc)
     out = dict(kind=kind, effect=effect, truth=truth, seed=seed, flagged=rep["misfit"]["flagged"],
                first=rep["candidates"][0]["effect"] if rep["candidates"][0]["score"] > 0 else None,
                chosen=rep["chosen"], verdict=rep["verdict"], chi2_dof_before=rep["base"]["chi2_dof"],
                chi2_dof_after=rep["after"]["chi2_dof"], heldout_rms_before=rep["base"]["errors_heldout"]["rms_std"],
                heldout_rms_after=rep["after"]["errors_heldout"]["rms_std"], n_fe=rep["n_fe"],
-               wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]})
+               wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]},
+               explained={c["effect"]: c.get("explained") for c in rep["candidates"]},
+               rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"))
     if kind == "effect" and rep["chosen"] == effect:
         p = rep["after"]["params"][effect]
         out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
                    covered_laplace=bool(p["lo95"] <= truth <= p["hi95"]))
         if "lo95_profile" in p:  # the interval the loop reports for the chosen effect
+            wide = rep["after"]["profile"]["levels"]["0.999"]
             out.update(lo95=p["lo95_profile"], hi95=p["hi95_profile"],
                        covered=bool(p["lo95_profile"] <= truth <= p["hi95_profile"]),
+                       lo999=max(wide["lo"], 0.0), hi999=wide["hi"],
+                       covered999=bool(max(wide["lo"], 0.0) <= truth <= wide["hi"]),
                        profile_at_bound=bool(rep["after"]["profile"]["hi_at_bound"]
                                              or rep["after"]["profile"]["lo_at_bound"]))
         else:
@@ -106,19 +113,26 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-resolution", default="fine")
     ap.add_argument("--fit-resolution", default="default")
+    ap.add_argument("--discretisation", default="fine",
+                    help="resolution of the loop's discretisation-error estimate ('none': off)")
+    ap.add_argument("--n-times", type=int, default=16, help="L_p frames per pressure")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--controls", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--part", choices=["all", "effects", "controls", "report"], default="all")
     args = ap.parse_args()
     t0 = time.perf_counter()
+    from inference.loop import SYNTHETIC_SIZES
+
     dr, fr = args.data_resolution, args.fit_resolution
+    disc = None if args.discretisation == "none" else args.discretisation
+    common = (dr, fr, disc, args.n_times)
     tasks = []
     if args.part in ("all", "effects"):
-        tasks += [("effect", e, 100 + s, dr, fr) for e in SIZES for s in range(args.seeds)]
-        tasks += [("outside", "shear_thickening", 300 + s, dr, fr) for s in range(args.seeds)]
+        tasks += [("effect", e, 100 + s) + common for e in SYNTHETIC_SIZES for s in range(args.seeds)]
+        tasks += [("outside", "shear_thickening", 300 + s) + common for s in range(args.seeds)]
     if args.part in ("all", "controls"):
-        tasks += [("control", None, 200 + s, dr, fr) for s in range(args.controls)]
+        tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
     if tasks:
         with get_context("spawn").Pool(args.workers) as pool:
@@ -140,16 +154,23 @@ def main():
               and r["chi2_dof_after"] <= 1.5 and r.get("covered")]
     ok_ctl = [r for r in ctl if not r["flagged"] and r["chosen"] is None]
     ok_out = [r for r in out if r["flagged"] and r["chosen"] is None]
+    cov = [r for r in eff if "covered" in r]
     summary = dict(effects_passed=len(ok_eff), effects_total=len(eff), controls_clean=len(ok_ctl),
                    controls_total=len(ctl), outside_passed=len(ok_out), outside_total=len(out),
-                   data_resolution=dr, fit_resolution=fr, wall_s=time.perf_counter() - t0, workers=args.workers)
+                   covered95=sum(bool(r["covered"]) for r in cov), covered999=sum(bool(r.get("covered999")) for r in cov),
+                   n_intervals=len(cov), data_resolution=dr, fit_resolution=fr, discretisation=disc,
+                   n_times=args.n_times, wall_s=time.perf_counter() - t0, workers=args.workers)
+    dtxt = (f"the loop adds its discretisation error, estimated at `{disc}` at the base fit, to the variance"
+            if disc else "no discretisation-error estimate")
     lines = ["# Closed loop on synthetic data with an undeclared effect (generated by validation/loop_synthetic.py)", "",
-             f"Data made at resolution `{dr}`, fitted at `{fr}`; L_p(t) at 6 times for 40, 80, 160, 320 Pa (fitted) and "
-             f"240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, R_cell = 4.25 µm. "
+             f"Data made at resolution `{dr}`, fitted at `{fr}` ({dtxt}); L_p(t) at {args.n_times} times for 40, 80, "
+             f"160, 320 Pa (fitted) and 240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, "
+             f"R_cell = 4.25 µm; effect sizes {SYNTHETIC_SIZES}. "
              f"{summary['wall_s']:.0f} s of wall time (parts summed), {args.workers} worker(s) each.", "",
              "## Acceptance", "",
              f"- Undeclared effect flagged, named first, chosen, χ²/dof after ≤ 1.5 and its parameter inside the 95 % "
-             f"interval: **{len(ok_eff)} / {len(eff)}**.",
+             f"interval: **{len(ok_eff)} / {len(eff)}** (intervals: {summary['covered95']} / {len(cov)} hold the "
+             f"truth at 95 %, {summary['covered999']} / {len(cov)} at 99.9 %).",
              f"- Control (base-model data): no misfit and no effect in **{len(ok_ctl)} / {len(ctl)}** "
              f"({100 * len(ok_ctl) / max(len(ctl), 1):.0f} %; acceptance ≥ 95 %).",
              f"- Effect outside the library (shear-thickening): misfit reported and no candidate blamed in "
@@ -159,6 +180,9 @@ def main():
              "estimate [95 %] | covered | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         est = f"{r['estimate']:.3g} [{r['lo95']:.3g}, {r['hi95']:.3g}]" if "estimate" in r else ""
+        close = [v["effect"] for v in r.get("rivals", []) if not v["distinguished"]]
+        if close:
+            est += f" (as good: {', '.join(close)})"
         lines.append(f"| {r['kind']} {r['effect'] or ''} | {r['truth'] if r['truth'] is not None else ''} | {r['seed']} | "
                      f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
                      f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "

@@ -154,8 +154,13 @@ def run_relax(
     resolution="default",
     dt_scaled: float | None = None,
     t_end_scaled: float = 1.5,
+    material=None,
 ) -> RelaxResult:
     """A sphere perturbed by ε P_l(cos θ) relaxing in an inviscid surrounding.
+    ``material``: the interior's law in the scaled units (viscosity / μ, lengths /
+    R_cell; default the Newtonian ``Newtonian(1.0)``), e.g. a compound cell
+    (:class:`oracle.materials.Compound`), whose decay rate validation/drop_theory.py
+    derives.
 
     Output: the exponential decay rate of the P_l amplitude in units of γ/(μ R_cell),
     from a least-squares fit of log|a_l(t)| over the window after the first 10% of the
@@ -176,7 +181,7 @@ def run_relax(
     if dt_scaled is None:
         dt_scaled = 0.1 * res.cfl  # 0.01 at default
     S = gamma / R_cell
-    solver = CellSolver(Newtonian(1.0), ConstantTension(gamma).scaled(S, R_cell), resolution=res)
+    solver = CellSolver(material or Newtonian(1.0), ConstantTension(gamma).scaled(S, R_cell), resolution=res)
 
     def radius(th):
         return 1.0 + amplitude * legendre.legval(np.cos(th), [0] * mode + [1])
