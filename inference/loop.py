@@ -840,18 +840,25 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
     os.replace(tmp, out / "report.json")
     plot_residuals(report, data, out / "residuals.png")
     b, a = report["base"], report["after"]
-    lines = [f"# Closed loop on {data.path or 'data'}", "", f"Verdict: **{report['verdict']}**", "",
-             "| | χ²/dof (fitted) | p | RMS σ-units fitted | RMS σ-units held out | RMS relative held out |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"# Closed loop on {data.path or 'data'}", "", f"Verdict: **{report['verdict']}**", ""]
+    disc = report.get("discretisation")
+    if disc:
+        lines += [f"The oracle's discretisation error at the base fit (resolution {disc['resolution']} against the "
+                  f"fitting one) joins each row's variance: δ/σ rms {disc['rms_delta_over_sigma']:.3g}, max "
+                  f"{disc['max_delta_over_sigma']:.3g}.", ""]
+    lines += ["| | χ²/dof (fitted) | p | RMS σ-units fitted | RMS σ-units held out | RMS relative held out |",
+              "|---|---|---|---|---|---|"]
     for name, r in (("base model", b), ("after", a)):
         h = r["errors_heldout"] or {}
         lines.append(f"| {name} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['errors_fit']['rms_std']:.3g} | "
                      f"{h.get('rms_std', float('nan')):.3g} | {h.get('rms_rel', float('nan')):.3g} |")
-    lines += ["", "Candidates (score test at the null, projected off the base parameters):", "",
-              "| effect | score S | p | share of χ² | scan: Δχ² at best size (size) |", "|---|---|---|---|---|"]
+    lines += ["", "Candidates, in the order the loop ranks them (score test at the null, projected off the base "
+              "parameters; scan of the size; the refit's Δχ² where refitted):", "",
+              "| effect | score S | p | share of χ² | scan: Δχ² at best size (size) | refit Δχ² |", "|---|---|---|---|---|---|"]
     for c in report["candidates"]:
         sc = f"{c['scan_delta_chi2']:.3g} ({c['scan_best']:.3g})" if "scan_delta_chi2" in c else "—"
-        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} |")
+        rf = f"{c['refit_delta_chi2']:.3g}" if "refit_delta_chi2" in c else "—"
+        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} | {rf} |")
     if report["refits"]:
         lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 % Laplace] "
                   "| [95 % profile] | explains |", "|---|---|---|---|---|---|---|---|"]
@@ -861,6 +868,15 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
             lines.append(f"| {r['effect']} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['delta_aic']:.1f} ± "
                          f"{r['delta_aic_se']:.1f} | {r['log_bayes_factor']:.1f} | {p['median']:.3g} "
                          f"[{p['lo95']:.3g}, {p['hi95']:.3g}] | {prof} | {r['explains']} |")
+    if report.get("rivals") or a.get("profile"):
+        lines.append("")
+    for r in report.get("rivals", []):
+        lines.append(f"- Also explains the data: {r['label']}, ΔAIC {r['delta_aic_vs_chosen']:.1f} ± {r['se']:.1f} worse "
+                     f"than the chosen effect ({'told apart' if r['distinguished'] else 'not told apart'}).")
+    if a.get("profile"):
+        w = a["profile"].get("levels", {}).get("0.999")
+        if w:
+            lines.append(f"- {a['effect']}: 99.9 % profile interval [{max(w['lo'], 0.0):.3g}, {w['hi']:.3g}].")
     lines += ["", "Parameters after (median and 95 % Laplace interval):", ""]
     for k, v in a["params"].items():
         lines.append(f"- {k}: {v['median']:.4g} [{v['lo95']:.4g}, {v['hi95']:.4g}]")

@@ -104,6 +104,9 @@ def test_transit_loop_refuses_bad_input_cleanly(tmp_path, capsys):
     good.write(tmp_path / "d.csv")
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--G", "soft"]) == 2
     assert "--G must be" in capsys.readouterr().err
+    assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--resolution", "default",
+                 "--discretisation", "default"]) == 2
+    assert "--discretisation must be finer" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing written
 
 
@@ -148,3 +151,19 @@ def test_profile_interval_of_a_linear_model_is_the_laplace_interval():
     assert g.x[1] == 0.5 and g.cov[1, 1] == 0.0 and g.chi2 > f.chi2
     with pytest.raises(ValueError, match="cannot fix"):
         fit(fwd, prior, fixed={"log_G": 1.0})
+
+
+def test_discretisation_error_joins_the_variance():
+    """run_loop(discretisation=...): the base fit recomputed at a finer resolution; the
+    difference is added to each row's variance, so χ² can only fall, and the report says
+    by how much (data from the coarse oracle, so the coarse fit is exact up to noise)."""
+    data = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(200.0,), n_times=6, seed=3)
+    # no candidates: the base fit and its test only
+    plain = run_loop(data, resolution="coarse", library=(), profile=False)
+    rep = run_loop(data, resolution="coarse", discretisation="default", library=(), profile=False)
+    d = rep["discretisation"]
+    assert d["resolution"] == "default" and d["n_fe"] >= 1
+    assert 0.0 < d["rms_delta_over_sigma"] <= d["max_delta_over_sigma"]
+    assert len(d["delta"]) == len(data) and min(d["delta"]) >= 0.0
+    assert rep["base"]["chi2"] <= plain["base"]["chi2"] + 1e-6
+    assert plain["discretisation"] is None

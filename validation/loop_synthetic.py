@@ -134,19 +134,31 @@ def main():
     if args.part in ("all", "controls"):
         tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
+
+    def save(final: bool):
+        # each part's rows so far (a run cut short keeps what it finished)
+        for part, kinds in (("effects", ("effect", "outside")), ("controls", ("control",))):
+            if args.part in (part, "all"):
+                (OUT / f"loop_synthetic_{part}.json").write_text(json.dumps(dict(
+                    rows=[r for r in rows if r["kind"] in kinds], wall_s=time.perf_counter() - t0,
+                    workers=args.workers, complete=final), indent=1))
+
     if tasks:
         with get_context("spawn").Pool(args.workers) as pool:
-            for r in pool.imap(one, tasks, chunksize=1):
+            for r in pool.imap_unordered(one, tasks, chunksize=1):
                 rows.append(r)
+                save(False)
+        save(True)
     if args.part in ("effects", "controls"):
-        (OUT / f"loop_synthetic_{args.part}.json").write_text(json.dumps(dict(rows=rows, wall_s=time.perf_counter() - t0,
-                                                                              workers=args.workers), indent=1))
         return
     if args.part == "report":
         parts = [json.loads((OUT / f"loop_synthetic_{p}.json").read_text()) for p in ("effects", "controls")]
         rows = parts[0]["rows"] + parts[1]["rows"]
         args.workers = max(p["workers"] for p in parts)
         t0 -= sum(p["wall_s"] for p in parts)
+        if not all(p.get("complete", True) for p in parts):
+            print("warning: a part was cut short; the page reports the runs it finished", flush=True)
+            args.incomplete = True
     eff = [r for r in rows if r["kind"] == "effect"]
     ctl = [r for r in rows if r["kind"] == "control"]
     out = [r for r in rows if r["kind"] == "outside"]
@@ -166,7 +178,9 @@ def main():
              f"Data made at resolution `{dr}`, fitted at `{fr}` ({dtxt}); L_p(t) at {args.n_times} times for 40, 80, "
              f"160, 320 Pa (fitted) and 240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, "
              f"R_cell = 4.25 µm; effect sizes {SYNTHETIC_SIZES}. "
-             f"{summary['wall_s']:.0f} s of wall time (parts summed), {args.workers} worker(s) each.", "",
+             f"{summary['wall_s']:.0f} s of wall time (parts summed), {args.workers} worker(s) each." +
+             (" **A part was cut short: the runs below are those it finished.**" if getattr(args, "incomplete", False)
+              else ""), "",
              "## Acceptance", "",
              f"- Undeclared effect flagged, named first, chosen, χ²/dof after ≤ 1.5 and its parameter inside the 95 % "
              f"interval: **{len(ok_eff)} / {len(eff)}** (intervals: {summary['covered95']} / {len(cov)} hold the "
