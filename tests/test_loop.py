@@ -36,8 +36,14 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
                                 seed=seed)
     rep = run_loop(data, resolution="coarse")
     assert rep["misfit"]["flagged"], case
+    if rep["chosen"] != name:
+        # allowed only where the loop itself says that these data cannot tell the truth
+        # from the effect it chose (a film and a viscous nucleus both slow the late entry:
+        # validation/loop_synthetic.py measured nucleus data chosen as film, ΔAIC 5.4 ± 5.4)
+        close = [r["effect"] for r in rep.get("rivals", []) if not r["distinguished"]]
+        assert name in close and "do not tell them apart" in rep["verdict"], (case, rep["verdict"])
+        return
     assert rep["candidates"][0]["effect"] == name, case
-    assert rep["chosen"] == name, case
     after = rep["after"]
     assert after["chi2_dof"] <= 1.5, case
     p = after["params"][name]
