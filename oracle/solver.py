@@ -150,8 +150,8 @@ class CellState:
     # at the quadrature points of this mesh, from the last step
     tau: np.ndarray | None = None
     grad: np.ndarray | None = None
-    # a compound cell (materials.Compound): the nucleus volume fraction (ne, nq) at the
-    # quadrature points of this mesh, carried with the material
+    # a compound cell (materials.Compound): the phase (ne, nq) at the quadrature points of
+    # this mesh, 1 in the nucleus and 0 outside, whole per element, carried with the material
     phase: np.ndarray | None = None
 
 
@@ -327,20 +327,20 @@ class CellSolver:
             xq = self._quadrature_points(mesh, geo)
             W = geo["W"]
             centre = np.array([0.0, float(np.sum(xq[1] * W) / np.sum(W))])
-            # whole elements: the element whose centroid lies inside is nucleus (the
-            # interface runs along element edges, where P2 velocities may kink; an
-            # interface through elements would stiffen every element it cuts)
-            # a mesh with size h along the sphere, then the phase on it
-            nb = max(int(math.ceil(math.pi * self.material.radius / self.res.h)), 2)
-            th_ = np.linspace(0.0, math.pi, nb + 1)
-            ring = np.stack([self.material.radius * np.sin(th_), centre[1] - self.material.radius * np.cos(th_)])
             if self.material.radius < 1.0 and not self.material.homogeneous:
+                # a mesh with size h along the sphere, then the phase on it
+                nb = max(int(math.ceil(math.pi * self.material.radius / self.res.h)), 2)
+                th_ = np.linspace(0.0, math.pi, nb + 1)
+                ring = np.stack([self.material.radius * np.sin(th_), centre[1] - self.material.radius * np.cos(th_)])
                 mesh = self._mesh(mesh.curve, self.target_spacing(mesh.curve, None),
                                   size_points=(ring, np.full(ring.shape[1], self.res.h)))
                 geo = self.space(mesh).geometry(mesh.p, mesh.mid)
                 mesh._cache["geo"] = geo
                 xq = self._quadrature_points(mesh, geo)
                 W = geo["W"]
+            # whole elements: the element whose centroid lies inside is nucleus (the
+            # interface runs along element edges, where P2 velocities may kink; an
+            # interface through elements would stiffen every element it cuts)
             xc = np.sum(xq * W, axis=2) / np.sum(W, axis=1)
             phase = np.repeat(self.material.initial_phase(xc, centre)[:, None], W.shape[1], axis=1)
         return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase)
