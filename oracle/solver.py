@@ -734,7 +734,7 @@ class CellSolver:
         new._cache["geo"] = geo_new
         # the old phase is whole per element, so at each new point it is 0 or 1: the old
         # element's; made whole per new element at the volume it integrates to
-        phase_new = _whole_elements(np.clip(out[..., 9], 0.0, 1.0), geo_new["W"], None) if phase is not None else None
+        phase_new = _whole_elements(np.clip(out[..., 9], 0.0, 1.0), geo_new["W"]) if phase is not None else None
         return out[..., :4], out[..., 4:9], phase_new
 
     max_sagitta = 0.15  # mid-node offset from the chord, as a fraction of the chord
@@ -838,15 +838,14 @@ class CellSolver:
         return old[np.argmin(d, axis=1)]
 
 
-def _whole_elements(phase_q: np.ndarray, W: np.ndarray, target: float | None) -> np.ndarray:
+def _whole_elements(phase_q: np.ndarray, W: np.ndarray) -> np.ndarray:
     """A phase field at quadrature points (ne, nq) made whole per element: the elements
     with the largest share of the phase are taken, in that order, until their (weighted)
-    volume is closest to ``target`` (the phase's volume before; default the field's own
-    integral), so remeshing neither smears the interface nor changes the phase's volume
-    by more than one element."""
+    volume is closest to the field's own integral, so remeshing neither smears the
+    interface nor changes the phase's volume by more than one element."""
     vol_e = np.sum(W, axis=1)
     share = np.sum(phase_q * W, axis=1) / vol_e
-    target = float(np.sum(share * vol_e)) if target is None else target
+    target = float(np.sum(share * vol_e))
     order = np.argsort(-share, kind="stable")
     cum = np.cumsum(vol_e[order])
     k = int(np.argmin(np.abs(np.concatenate([[0.0], cum]) - target)))
