@@ -443,51 +443,78 @@ def _refit_summary(fe, f, base, cand, alpha, moved_by_profile: bool = False) -> 
     return summ
 
 
-def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float = 0.95,
-                     offsets=(1.0, 2.0, 3.5, 6.0), extra_levels=()) -> dict:
+def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float = 0.95, extra_levels=(),
+                     margin: float = 0.25, max_tries: int = 4, max_step_sd: float = 3.0) -> dict:
     """Profile-likelihood interval of one parameter of a fit: the values θ at which the
     conditional minimum of χ² (data and priors, every other parameter re-fitted) rises by
-    χ²₁(level) above the fit's. Each side steps out from the MAP by ``offsets`` × the
-    Laplace sd until the rise passes the threshold, then interpolates linearly in the
-    signed root of the rise; a side that reaches its bound first is reported at the bound
-    (``lo_at_bound``/``hi_at_bound``). ``extra_levels`` (e.g. 0.999) are read off the same
-    walk, which then steps on until the highest threshold is passed; they are reported in
-    ``levels`` (keyed by the level as text) next to ``level``'s. A conditional fit below
-    the MAP means the MAP was a local minimum: ``better_fit`` is then True, ``best_x``
-    holds the parameters of the lowest conditional fit (to refit from), and the interval,
-    measured from the MAP, should not be trusted. About 2 × len(offsets) conditional fits
-    at most."""
+    χ²₁(level) above the fit's. ``extra_levels`` (e.g. 0.999) are read off the same walk
+    and reported in ``levels`` (keyed by the level as text) next to ``level``'s.
+
+    The walk is aimed: on each side, for each level in turn, the next θ is where the
+    signed root of the rise, s(θ) = √Δχ², reaches √χ²₁(level) + ``margin``, extrapolated
+    linearly in s from the last two points of the walk (from the Laplace sd at the start:
+    s = |θ − θ̂|/sd), with a step of at most ``max_step_sd`` Laplace sd and at most
+    ``max_tries`` conditional fits per level; the crossing is then interpolated linearly in
+    s between the two points that bracket it (exact for a quadratic profile, and close for
+    any other: the bracket is about ``margin`` wide in s). Each conditional fit starts on
+    the Laplace ridge, the other parameters moved from the nearest fitted point by the
+    posterior regression on θ, so it needs few FE evaluations. A side whose walk reaches its
+    bound, or gives up (a profile flatter than ``max_tries`` × ``max_step_sd`` sd), before
+    the rise crosses the threshold is open: its end is the furthest θ reached and
+    ``lo_at_bound``/``hi_at_bound`` is True. A conditional
+    fit below the MAP means the MAP was a local minimum: ``better_fit`` is then True,
+    ``best_x`` holds the parameters of the lowest conditional fit (to refit from), and the
+    interval, measured from the MAP, should not be trusted. Typically one conditional fit
+    per level and side."""
     m, _, _, sd = f.interval(name, level)
+    i = f.names.index(name)
     lo_b, hi_b = prior.bounds[name]
     sd = sd if sd > 0 else max(1e-3 * (hi_b - lo_b), 1e-12)
-    all_levels = [level] + [lv for lv in extra_levels if lv != level]
+    # the ridge: how the other parameters move with θ under the Laplace posterior
+    slope = f.cov[:, i] / f.cov[i, i] if f.cov[i, i] > 0 else np.zeros(len(f.x))
+    lo_x = np.array([prior.bounds[n][0] for n in f.names])
+    hi_x = np.array([prior.bounds[n][1] for n in f.names])
+    all_levels = sorted({level, *extra_levels})
     crits = {lv: float(stats.chi2.ppf(lv, 1)) for lv in all_levels}
-    crit_max = max(crits.values())
     total0 = f.chi2 + f.prior_chi2
     seen = [(m, total0)]
     best_x, best_tot = f.x, total0
     ends = {lv: {} for lv in all_levels}
     for side, bound in ((-1, lo_b), (+1, hi_b)):
-        x_prev, walk = f.x, [(m, 0.0)]
-        for k in offsets:
-            th = min(max(m + side * k * sd, lo_b), hi_b)
-            g = fit(fwd, prior, x0=x_prev, fixed={name: th})
-            tot = g.chi2 + g.prior_chi2
-            seen.append((th, tot))
-            if tot < best_tot:
-                best_x, best_tot = g.x, tot
-            walk.append((th, tot - total0))
-            if tot - total0 >= crit_max or th == bound:  # past every threshold, or at the bound
-                break
-            x_prev = g.x
+        walk = [(m, 0.0, f.x)]  # (θ, rise, parameters), θ moving away from the MAP
+        for lv in all_levels:
+            s_aim = math.sqrt(crits[lv]) + margin
+            for _ in range(max_tries):
+                th_last, r_last, x_last = walk[-1]
+                if r_last >= crits[lv] or th_last == bound:
+                    break
+                s_last = math.sqrt(max(r_last, 0.0))
+                ds_dth = 1.0 / sd  # Laplace: s = |θ − θ̂| / sd
+                if len(walk) > 1:
+                    th_prev, r_prev, _ = walk[-2]
+                    gain = (s_last - math.sqrt(max(r_prev, 0.0))) / abs(th_last - th_prev)
+                    if gain > 0:
+                        ds_dth = gain
+                step = min(max((s_aim - s_last) / ds_dth, 0.25 * sd), max_step_sd * sd)
+                th = min(max(th_last + side * step, lo_b), hi_b)
+                x0 = np.clip(x_last + slope * (th - x_last[i]), lo_x, hi_x)
+                g = fit(fwd, prior, x0=x0, fixed={name: th})
+                tot = g.chi2 + g.prior_chi2
+                seen.append((th, tot))
+                if tot < best_tot:
+                    best_x, best_tot = g.x, tot
+                walk.append((th, tot - total0, g.x))
         for lv, crit in crits.items():
             ends[lv][side] = (bound, True)
-            for (v0, r0), (v1, r1) in zip(walk[:-1], walk[1:]):
+            for (v0, r0, _), (v1, r1, _) in zip(walk[:-1], walk[1:]):
                 if r1 >= crit:
                     s0, s1 = math.sqrt(max(r0, 0.0)), math.sqrt(r1)
                     w = (math.sqrt(crit) - s0) / (s1 - s0) if s1 > s0 else 1.0
                     ends[lv][side] = (v0 + w * (v1 - v0), False)
                     break
+            else:
+                if walk[-1][0] != bound:  # the walk gave up before the bound: not bracketed
+                    ends[lv][side] = (walk[-1][0], True)
     by_level = {f"{lv:g}": dict(lo=float(ends[lv][-1][0]), hi=float(ends[lv][+1][0]), threshold=crits[lv],
                                 lo_at_bound=bool(ends[lv][-1][1]), hi_at_bound=bool(ends[lv][+1][1]))
                 for lv in all_levels}
@@ -495,6 +522,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     return dict(name=name, estimate=float(m), lo=main["lo"], hi=main["hi"], lo_at_bound=main["lo_at_bound"],
                 hi_at_bound=main["hi_at_bound"], level=level, threshold=crits[level], levels=by_level,
                 better_fit=bool(best_tot < total0 - 1e-6), best_x=[float(v) for v in best_x], laplace_sd=float(sd),
+                n_fits=len(seen) - 1,
                 points=[dict(value=float(v), delta_chi2=float(t - total0)) for v, t in sorted(seen)])
 
 
