@@ -66,6 +66,8 @@ class Resolution:
     drag: float = 1.0e-6  # external drag, units of mu / R_cell
     grading: float = 0.3  # interior element size grows by this per unit distance from the surface
     interior_factor: float = 2.5  # ... up to this times h
+    interface_factor: float = 0.5  # a compound cell's nucleus interface is meshed at this times h (at h the
+    # staircase of whole elements made coarse entry times jump by several % between nearby viscosities)
     min_quality: float = 0.3  # remesh when a moved triangle's radius ratio drops below this
     spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
     spline_tol: float = 0.02  # ... when they are more than about this many chords off it
@@ -153,6 +155,13 @@ class CellState:
     # a compound cell (materials.Compound): the phase (ne, nq) at the quadrature points of
     # this mesh, 1 in the nucleus and 0 outside, whole per element, carried with the material
     phase: np.ndarray | None = None
+    # the nucleus' share of the cell volume at the start: both phases are incompressible,
+    # so every remesh makes the phase whole at this share of the new mesh's volume
+    phase_fraction: float = float("nan")
+    # and its interface: material marker points (2, m) from the axis (below) to the axis
+    # (above), moved with the flow each step; each remesh takes as nucleus the elements
+    # nearest inside this curve, up to ``phase_fraction``
+    markers: np.ndarray | None = None
 
 
 @dataclass
@@ -313,13 +322,13 @@ class CellSolver:
         hi[t[:, ph > 0.5].ravel()] = True
         lo[t[:, ph <= 0.5].ravel()] = True
         on = np.flatnonzero(hi & lo)
-        return p[:, on], np.full(len(on), self.res.h)
+        return p[:, on], np.full(len(on), self.res.interface_factor * self.res.h)
 
     def initial_state(self, curve: ChainCurve) -> CellState:
         # two passes: spacing from the given curve, then from the redistributed one
         mesh = self.remesh(curve)
         mesh = self.remesh(mesh.curve)
-        phase = None
+        phase = markers = None
         if getattr(self.material, "phase_dependent", False):
             # the nucleus, concentric with the resting cell (its volume centroid on the axis)
             geo = mesh._cache.get("geo") or self.space(mesh).geometry(mesh.p, mesh.mid)
@@ -329,21 +338,27 @@ class CellSolver:
             centre = np.array([0.0, float(np.sum(xq[1] * W) / np.sum(W))])
             if self.material.radius < 1.0 and not self.material.homogeneous:
                 # a mesh with size h along the sphere, then the phase on it
-                nb = max(int(math.ceil(math.pi * self.material.radius / self.res.h)), 2)
+                h_i = self.res.interface_factor * self.res.h
+                nb = max(int(math.ceil(math.pi * self.material.radius / h_i)), 2)
                 th_ = np.linspace(0.0, math.pi, nb + 1)
                 ring = np.stack([self.material.radius * np.sin(th_), centre[1] - self.material.radius * np.cos(th_)])
                 mesh = self._mesh(mesh.curve, self.target_spacing(mesh.curve, None),
-                                  size_points=(ring, np.full(ring.shape[1], self.res.h)))
+                                  size_points=(ring, np.full(ring.shape[1], h_i)))
                 geo = self.space(mesh).geometry(mesh.p, mesh.mid)
                 mesh._cache["geo"] = geo
                 xq = self._quadrature_points(mesh, geo)
                 W = geo["W"]
+                th_m = np.linspace(0.0, math.pi, 4 * nb + 1)
+                markers = np.stack([self.material.radius * np.sin(th_m),
+                                    centre[1] - self.material.radius * np.cos(th_m)])
             # whole elements: the element whose centroid lies inside is nucleus (the
             # interface runs along element edges, where P2 velocities may kink; an
             # interface through elements would stiffen every element it cuts)
             xc = np.sum(xq * W, axis=2) / np.sum(W, axis=1)
             phase = np.repeat(self.material.initial_phase(xc, centre)[:, None], W.shape[1], axis=1)
-        return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase)
+            fraction = float(np.sum(phase * W) / np.sum(W))
+        return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase,
+                         phase_fraction=fraction if phase is not None else float("nan"), markers=markers)
 
     def _quadrature_points(self, mesh: CellMesh, geo) -> np.ndarray:
         """(2, ne, nq) positions of a mesh's quadrature points (on its curved elements)."""
@@ -700,17 +715,37 @@ class CellSolver:
             mesh._cache["geo"] = self.space(mesh).geometry(mesh.p, mesh.mid)
         tau = grad = None
         phase = state.phase
+        markers = self._move_markers(state, res, dt) if state.markers is not None else None
         if history:
             if mesh.t is state.mesh.t:
                 tau, grad = res.tau, res.grad
             else:
-                tau, grad, phase = self._transfer(state.mesh, res, mesh, state.phase)
+                tau, grad, phase = self._transfer(state.mesh, res, mesh, state.phase, state.phase_fraction, markers)
         return CellState(mesh=mesh, t=state.t + dt, volume0=state.volume0, contact=self._map_contact(state, mesh, res),
-                         volume_ref=V_target, tau=tau, grad=grad, phase=phase)
+                         volume_ref=V_target, tau=tau, grad=grad, phase=phase, phase_fraction=state.phase_fraction,
+                         markers=markers)
 
-    def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh, phase: np.ndarray | None = None):
+    def _move_markers(self, state: CellState, res: StepResult, dt: float) -> np.ndarray:
+        """The nucleus interface markers after the step: moved with the velocity
+        interpolated linearly from the mesh vertices, the two ends kept on the axis, and a
+        marker inserted at the middle of any segment stretched beyond h/4."""
+        mk = state.markers
+        lam, tri = _locate(state.mesh.p, state.mesh.t, mk)
+        u = np.einsum("km,dkm->dm", lam, res.u_vertices[:, state.mesh.t[:, tri]])
+        mk = mk + dt * u
+        mk[0, [0, -1]] = 0.0
+        seg = np.hypot(*np.diff(mk, axis=1))
+        long = np.flatnonzero(seg > 0.25 * self.res.interface_factor * self.res.h)
+        if len(long):
+            mk = np.insert(mk, long + 1, 0.5 * (mk[:, long] + mk[:, long + 1]), axis=1)
+        return mk
+
+    def _transfer(self, old: CellMesh, res: StepResult, new: CellMesh, phase: np.ndarray | None = None,
+                  phase_fraction: float = float("nan"), markers: np.ndarray | None = None):
         """Carry the quadrature-point stress and velocity gradient (and a compound cell's
-        nucleus fraction ``phase``, made whole per new element by :func:`_whole_elements`)
+        nucleus fraction ``phase``, made whole per new element by :func:`_whole_elements`
+        at ``phase_fraction`` of the new mesh's volume; with interface ``markers``, the
+        elements whose centroids lie deepest inside the marker curve)
         from the (moved) old mesh to a new triangulation. In each old element the six quadrature values
         define a unique quadratic (the degree-4 rule has six points), which is evaluated
         at the new quadrature points that element contains (point location on the old
@@ -733,8 +768,20 @@ class CellSolver:
         out = out.reshape(xq.shape[1], xq.shape[2], -1)
         new._cache["geo"] = geo_new
         # the old phase is whole per element, so at each new point it is 0 or 1: the old
-        # element's; made whole per new element at the volume it integrates to
-        phase_new = _whole_elements(np.clip(out[..., 9], 0.0, 1.0), geo_new["W"]) if phase is not None else None
+        # element's. Made whole per new element at the nucleus' conserved share of the
+        # volume: the integral of the sampled phase is off by a few elements' volume at
+        # each remesh, and those errors added up (a 6 % growth of the nucleus over one
+        # coarse aspiration, and entry times that jumped by 7 % between nearby viscosities)
+        # With the interface markers, the nucleus is the elements deepest inside the marker
+        # curve (by the signed distance of their centroids): the staircase then follows the
+        # moving interface instead of re-sampling the previous staircase at every remesh,
+        # whose errors also added up (entry times jumped between nearby viscosities)
+        rank = None
+        if phase is not None and markers is not None:
+            xc = np.sum(xq * geo_new["W"], axis=2) / np.sum(geo_new["W"], axis=1)
+            rank = _signed_depth(xc, markers)
+        phase_new = _whole_elements(np.clip(out[..., 9], 0.0, 1.0), geo_new["W"], phase_fraction, rank) \
+            if phase is not None else None
         return out[..., :4], out[..., 4:9], phase_new
 
     max_sagitta = 0.15  # mid-node offset from the chord, as a fraction of the chord
@@ -838,15 +885,32 @@ class CellSolver:
         return old[np.argmin(d, axis=1)]
 
 
-def _whole_elements(phase_q: np.ndarray, W: np.ndarray) -> np.ndarray:
+def _signed_depth(x: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """Signed distance of points x (2, m) of the (r, z) half-plane from a curve (2, k)
+    running from the axis to the axis: positive inside the region it bounds with the axis."""
+    from matplotlib.path import Path
+
+    a, b = curve[:, :-1], curve[:, 1:]
+    ab = b - a
+    L2 = np.maximum(np.sum(ab**2, axis=0), 1e-300)
+    s = np.clip(((x[0][:, None] - a[0]) * ab[0] + (x[1][:, None] - a[1]) * ab[1]) / L2, 0.0, 1.0)
+    d = np.hypot(x[0][:, None] - a[0] - s * ab[0], x[1][:, None] - a[1] - s * ab[1]).min(axis=1)
+    inside = Path(np.concatenate([curve, curve[:, :1]], axis=1).T).contains_points(x.T)
+    return np.where(inside, d, -d)
+
+
+def _whole_elements(phase_q: np.ndarray, W: np.ndarray, fraction: float = float("nan"),
+                    rank: np.ndarray | None = None) -> np.ndarray:
     """A phase field at quadrature points (ne, nq) made whole per element: the elements
-    with the largest share of the phase are taken, in that order, until their (weighted)
-    volume is closest to the field's own integral, so remeshing neither smears the
-    interface nor changes the phase's volume by more than one element."""
+    with the largest share of the phase (or the highest ``rank``, e.g. the depth inside a
+    tracked interface) are taken, in that order, until their (weighted)
+    volume is closest to ``fraction`` of the whole (the field's own integral if
+    ``fraction`` is NaN), so remeshing neither smears the interface nor changes the
+    phase's volume by more than part of one element."""
     vol_e = np.sum(W, axis=1)
     share = np.sum(phase_q * W, axis=1) / vol_e
-    target = float(np.sum(share * vol_e))
-    order = np.argsort(-share, kind="stable")
+    target = float(np.sum(share * vol_e)) if not math.isfinite(fraction) else fraction * float(np.sum(vol_e))
+    order = np.argsort(-(share if rank is None else rank), kind="stable")
     cum = np.cumsum(vol_e[order])
     k = int(np.argmin(np.abs(np.concatenate([[0.0], cum]) - target)))
     out = np.zeros(len(vol_e))

@@ -173,8 +173,8 @@ def test_a_viscous_nucleus_slows_the_entry_and_shifts_it_late():
 
 def test_compound_drop_relaxes_at_its_closed_form_rate():
     """l = 2 relaxation of a drop with a core ten times as viscous (q = 0.6): the closed
-    form of validation/drop_theory.py, approached from below at first order in h
-    (docs/validation/compound_drop.md: -8.3 % coarse, -4.2 % default, -2.5 % fine)."""
+    form of validation/drop_theory.py, approached from below as h falls
+    (docs/validation/compound_drop.md: -3.1 % coarse, -1.8 % default, -1.6 % fine)."""
     import sys
     from pathlib import Path
 
@@ -190,7 +190,7 @@ def test_compound_drop_relaxes_at_its_closed_form_rate():
     for res in ("coarse", "default"):
         r = run_relax(2, 0.01, resolution=res, material=Compound(1.0, math.inf, q, kappa, math.inf))
         err[res] = r.decay_rate / exact - 1.0
-    assert -0.06 < err["default"] < 0.0 and err["coarse"] < err["default"]  # converging from below
+    assert -0.03 < err["default"] < 0.0 and err["coarse"] < err["default"]  # converging from below
     assert exact < run_relax(2, 0.01, resolution="coarse").decay_rate  # the core slows it
 
 
@@ -209,3 +209,47 @@ def test_components_build_the_compound_cell():
                    stress_ref=50.0, length_ref=4e-6, area0=4 * math.pi)
     with pytest.raises(ValueError, match="both finite"):
         Compound(1.0, 5.0, 0.6, 3.0, math.inf)
+
+
+def test_nucleus_interface_markers_and_whole_elements():
+    """The remesh's nucleus: the elements deepest inside the tracked interface, up to the
+    nucleus' conserved share of the volume (oracle.solver._signed_depth, _whole_elements)."""
+    from oracle.solver import _signed_depth, _whole_elements
+
+    th = np.linspace(0.0, math.pi, 41)
+    curve = np.stack([0.5 * np.sin(th), -0.5 * np.cos(th)])  # a half circle of radius 0.5 about 0
+    pts = np.array([[0.01, 0.2, 0.45, 0.7], [0.0, 0.1, 0.0, 0.0]])  # centroids: off the axis
+    d = _signed_depth(pts, curve)
+    assert d[0] == pytest.approx(0.49, abs=1e-3) and d[2] == pytest.approx(0.05, abs=1e-3)
+    assert d[3] == pytest.approx(-0.2, abs=1e-3) and d[1] > 0
+    # ten equal elements, ranked; the share of the sampled phase is ignored when ranked
+    W = np.ones((10, 6))
+    rank = np.arange(10.0)
+    phase_q = np.zeros((10, 6))
+    out = _whole_elements(phase_q, W, 0.3, rank)
+    assert np.array_equal(np.flatnonzero(out[:, 0]), [7, 8, 9]) and np.all(out == out[:, :1])
+    # without a fraction, the sampled phase's own volume, largest share first
+    phase_q[[1, 2], :3] = 1.0
+    assert np.array_equal(np.flatnonzero(_whole_elements(phase_q, W)[:, 0]), [1])
+
+
+def test_nucleus_keeps_its_volume_through_an_aspiration(monkeypatch):
+    """Every remesh of a compound cell makes the nucleus whole at its share of the volume
+    at the start, within part of one element (the earlier scheme let it grow by 6 %)."""
+    import oracle.solver as solver
+
+    shares = []
+    orig = solver._whole_elements
+
+    def spy(phase_q, W, fraction=float("nan"), rank=None):
+        out = orig(phase_q, W, fraction, rank)
+        shares.append((fraction, float(np.sum(out * W) / np.sum(W)), float(np.max(np.sum(W, axis=1)) / np.sum(W))))
+        return out
+
+    monkeypatch.setattr(solver, "_whole_elements", spy)
+    r = run_aspiration(0.47, 0.25, 0.1, resolution="coarse", material=Compound(1.0, math.inf, 0.6, 5.0, math.inf))
+    assert r.status == "entered" and len(shares) >= 3
+    f0 = shares[0][0]
+    assert 0.18 < f0 < 0.25  # about 0.6³ of the cell
+    for fraction, got, largest in shares:
+        assert fraction == f0 and abs(got - f0) <= largest

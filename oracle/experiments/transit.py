@@ -141,6 +141,8 @@ def _touch(state, body: Constriction):
             hi = mid
     mesh.p[1] += lo
     mesh.mid[1] += lo
+    if state.markers is not None:  # a compound cell's nucleus interface moves with it
+        state.markers[1] += lo
     mesh._cache.pop("geo", None)
     mesh._cache.pop("curve", None)
 
