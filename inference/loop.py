@@ -355,10 +355,12 @@ def _jacobian(fun, x, names, bounds, f0):
     return J
 
 
-def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | None = None) -> Fit:
+def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | None = None, xtol: float = 1e-6,
+        ftol: float = 1e-8) -> Fit:
     """MAP fit with its Laplace posterior. ``fixed`` (name -> value) holds parameters at
     given values (a conditional fit, as the profile likelihood needs); their rows and
-    columns of the covariance are zero."""
+    columns of the covariance are zero. ``max_iter``, ``xtol``, ``ftol``: scipy's
+    least_squares (trf) budget and tolerances."""
     d = fwd.data
     fit_rows = d.role == "fit"
     data = d.subset(fit_rows)
@@ -395,7 +397,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         return _jacobian(resid, xf, free_names, prior.bounds, resid(xf))
 
     sol = optimize.least_squares(resid, x0[free], jac=jac, bounds=(lo[free], hi[free]), method="trf",
-                                 x_scale="jac", max_nfev=max_iter, xtol=1e-6, ftol=1e-8)
+                                 x_scale="jac", max_nfev=max_iter, xtol=xtol, ftol=ftol)
     x = full(sol.x)
     r_all = resid(sol.x)
     J_free = jac(sol.x)
@@ -498,7 +500,9 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
                 step = min(max((s_aim - s_last) / ds_dth, 0.25 * sd), max_step_sd * sd)
                 th = min(max(th_last + side * step, lo_b), hi_b)
                 x0 = np.clip(x_last + slope * (th - x_last[i]), lo_x, hi_x)
-                g = fit(fwd, prior, x0=x0, fixed={name: th})
+                # looser tolerances than the MAP fit's: a step of 1e-4 relative in the
+                # other parameters changes the rise by far less than the interpolation
+                g = fit(fwd, prior, x0=x0, fixed={name: th}, max_iter=12, xtol=1e-4, ftol=1e-6)
                 tot = g.chi2 + g.prior_chi2
                 seen.append((th, tot))
                 if tot < best_tot:
