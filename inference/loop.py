@@ -646,8 +646,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     if discretisation is not None and discretisation != resolution:
         say(f"the oracle's discretisation error: the base fit at resolution {discretisation}")
         coarse_pred = fwd.predict(base.x)
-        fine = Forward(data, (), G=G, edge=edge, resolution=discretisation, indent_resolution=indent_resolution,
-                       shear_rate_ref=shear_rate_ref)
+        fine = replace(fwd, resolution=discretisation, n_fe=0, _cache={})  # its own cache: other FE runs
         fine_pred = fine.predict(base.x)
         with np.errstate(divide="ignore", invalid="ignore"):
             # a log row's δ is relative, as its σ (Measurements): |log(fine/coarse)| × value
