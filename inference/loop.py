@@ -622,6 +622,33 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
     return out
 
 
+def _at_resolution(fe: Forward, f: Fit, prior: Prior, resolution: str) -> dict:
+    """A refit carried to a finer ``resolution`` by one Gauss–Newton step: the fine
+    residuals at the refit's parameters, stepped with the refit's own Jacobian (one or two
+    fine evaluations instead of a fine refit). A step that does not lower the fine χ² is
+    not taken. Returns the fine χ², its standardised residuals (fitted rows) and the
+    parameters."""
+    fine = replace(fe, resolution=resolution, n_fe=0, _cache={})
+    d = fe.data.subset(fe.data.role == "fit")
+    lo = np.array([prior.bounds[n][0] for n in fe.names])
+    hi = np.array([prior.bounds[n][1] for n in fe.names])
+
+    def r_all(x):
+        r = d.standardise(fine.predict(x, d))
+        return np.concatenate([np.where(np.isfinite(r), r, 1e3), prior.residuals(fe.names, x)])
+
+    r0 = r_all(f.x)
+    dx, *_ = np.linalg.lstsq(f.jac_all, -r0, rcond=None)
+    x1 = np.clip(f.x + dx, lo, hi)
+    r1 = r_all(x1)
+    stepped = bool(np.sum(r1**2) < np.sum(r0**2))
+    x, r = (x1, r1) if stepped else (f.x, r0)
+    n = len(d)
+    return dict(resolution=resolution, x=[float(v) for v in x], chi2=float(np.sum(r[:n] ** 2)),
+                chi2_dof=float(np.sum(r[:n] ** 2) / max(n - len(x), 1)), chi2_at_refit=float(np.sum(r0[:n] ** 2)),
+                stepped=stepped, resid=r[:n], n_fe=fine.n_fe)
+
+
 def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
@@ -706,8 +733,24 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         summ = _refit_summary(fe, f, base, cand, alpha)
         report["refits"].append(summ)
         fits[cand.name] = (fe, f)
-        if summ["explains"] and (best is None or f.chi2 < best["chi2"]):
-            best = summ
+    fine_of = {}
+    if disc is not None and sum(r["explains"] for r in report["refits"]) > 1:
+        # two or more refits explain the data: compare them at the finer resolution too
+        # (each carried there by one Gauss-Newton step). The candidates' own discretisation
+        # errors differ (a coarse nucleus is several % slower than a default one), and δ
+        # was measured at the base fit, without any of them
+        for r in report["refits"]:
+            if r["explains"]:
+                say(f"{r['effect']} at resolution {disc['resolution']}")
+                fine_of[r["effect"]] = _at_resolution(*fits[r["effect"]], prior, disc["resolution"])
+                fwd.n_fe += fine_of[r["effect"]]["n_fe"]
+                r["at_discretisation"] = {k: v for k, v in fine_of[r["effect"]].items() if k != "resid"}
+    for r in report["refits"]:
+        # the chosen refit: the lowest χ² among those that explain (at the finer
+        # resolution when the refits were carried there)
+        key = (lambda q: fine_of[q["effect"]]["chi2"]) if fine_of else (lambda q: q["chi2"])
+        if r["explains"] and (best is None or key(r) < key(best)):
+            best = r
     # the refits are the fullest trace (every parameter free): a refitted candidate's rank
     # uses the χ² its refit removes when that is more than its score or scan found
     base_total = base.chi2 + base.prior_chi2
@@ -734,8 +777,13 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             say(f"the profile found a better fit (χ² {g.chi2 + g.prior_chi2:.4g} < {f.chi2 + f.prior_chi2:.4g}): "
                 "refitting from it")
             f = g
+            fits[best["effect"]] = (fe, f)  # the rivals are compared with the moved refit
             i = report["refits"].index(best)
             best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
+            if best["effect"] in fine_of:
+                fine_of[best["effect"]] = _at_resolution(fe, f, prior, disc["resolution"])
+                fwd.n_fe += fine_of[best["effect"]]["n_fe"]
+                best["at_discretisation"] = {k: v for k, v in fine_of[best["effect"]].items() if k != "resid"}
             report["refits"][i] = best
             pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         best["profile"] = pr
@@ -771,8 +819,16 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             d_i = g.resid**2 - fb.resid**2
             d_aic = float(np.sum(d_i) + 2.0 * (g.k - fb.k))
             se = float(math.sqrt(len(d_i) * np.var(d_i))) if len(d_i) > 1 else float("nan")
-            rivals.append(dict(effect=r["effect"], label=r["label"], delta_aic_vs_chosen=d_aic, se=se,
-                               distinguished=bool(d_aic > 2.0 * max(se, 1.0))))
+            riv = dict(effect=r["effect"], label=r["label"], delta_aic_vs_chosen=d_aic, se=se,
+                       distinguished=bool(d_aic > 2.0 * max(se, 1.0)))
+            if fine_of:
+                # told apart only if told apart at both resolutions
+                d_f = fine_of[r["effect"]]["resid"] ** 2 - fine_of[best["effect"]]["resid"] ** 2
+                da_f = float(np.sum(d_f) + 2.0 * (g.k - fb.k))
+                se_f = float(math.sqrt(len(d_f) * np.var(d_f))) if len(d_f) > 1 else float("nan")
+                riv.update(delta_aic_vs_chosen_fine=da_f, se_fine=se_f,
+                           distinguished=bool(riv["distinguished"] and da_f > 2.0 * max(se_f, 1.0)))
+            rivals.append(riv)
         report["rivals"] = rivals
         close = [r for r in rivals if not r["distinguished"]]
         if close:
@@ -785,19 +841,21 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
 
 # --------------------------------------------------------------------------- synthetic data
 def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effects | None = None,
-                         pressures=(40.0, 80.0, 160.0, 320.0), heldout=(), R_p: float = 2e-6,
+                         pressures=(40.0, 80.0, 160.0, 320.0), heldout=(), R_p: float | tuple = 2e-6,
                          R_cell: float = 4.25e-6, n_times: int = 6, sigma_um: float = 0.05, seed: int = 0,
                          resolution: str = "default", edge: float = 0.25, material=None,
                          label: str = "") -> Measurements:
     """L_p(t) at ``n_times`` times per pressure (10–85 % of each run's entry), from the
     oracle with the given effects (or a ``material`` of the caller's own), with Gaussian
-    noise of ``sigma_um``. Pressures in ``heldout`` get role heldout. Labelled synthetic."""
+    noise of ``sigma_um``. Pressures in ``heldout`` get role heldout. ``R_p`` may be a
+    tuple of pipette radii: every pressure with each. Labelled synthetic."""
     rng = np.random.default_rng(seed)
     rows = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source")}
-    for dP in list(pressures) + list(heldout):
+    radii = tuple(R_p) if np.ndim(R_p) else (R_p,)
+    for R_p, dP in ((r, p) for r in radii for p in list(pressures) + list(heldout)):
         r = aspirate(R_p, R_cell, dP, mu, gamma, edge=edge, effects=effects, resolution=resolution, material=material)
         if r.status == "failed" or len(r.t) < 2:
-            raise ValueError(f"synthetic aspiration at {dP:g} Pa failed ({r.scaled.reason})")
+            raise ValueError(f"synthetic aspiration at {dP:g} Pa, R_p {R_p * 1e6:g} µm failed ({r.scaled.reason})")
         # an entered or a held (blocked) cell: samples over its run
         ts = np.linspace(0.10, 0.85, n_times) * r.t[-1]
         Lp = np.interp(ts, r.t, r.Lp) * 1e6 + sigma_um * rng.standard_normal(n_times)
@@ -812,7 +870,8 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
             rows["role"].append("heldout" if dP in heldout else "fit")
             rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
     a = {k: np.array(v) if k != "source" else v for k, v in rows.items()}
-    note = (f"SYNTHETIC: oracle aspiration at mu={mu:g} Pa s, gamma={gamma:g} N/m, effects="
+    note = (f"SYNTHETIC: oracle aspiration at mu={mu:g} Pa s, gamma={gamma:g} N/m, "
+            f"R_p={'/'.join(f'{r * 1e6:g}' for r in radii)} um, effects="
             f"{(effects or Effects()).as_dict()}, resolution {resolution}, noise sd {sigma_um} um, seed {seed}")
     return Measurements(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
                         a["source"], [note])

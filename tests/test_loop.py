@@ -4,6 +4,7 @@ resolution the loop fits with (validation/loop_synthetic.py makes them finer and
 every effect and the control many times)."""
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
@@ -173,3 +174,45 @@ def test_discretisation_error_joins_the_variance():
     assert len(d["delta"]) == len(data) and min(d["delta"]) >= 0.0
     assert rep["base"]["chi2"] <= plain["base"]["chi2"] + 1e-6
     assert plain["discretisation"] is None
+
+
+@dataclass
+class _ShiftedForward:
+    """Linear in its parameters; its "fine" resolution predicts 0.1 more everywhere (a
+    discretisation error that a shift of log_mu absorbs exactly)."""
+
+    data: object
+    resolution: str = "coarse"
+    n_fe: int = 0
+    _cache: dict = field(default_factory=dict)
+    names = ["log_mu", "shear_b"]
+
+    def predict(self, x, data=None):
+        d = self.data if data is None else data
+        return x[0] + x[1] * d.t + (0.1 if self.resolution == "fine" else 0.0)
+
+
+def test_a_refit_carried_to_the_finer_resolution_by_one_gauss_newton_step():
+    from inference.loop import Measurements, _at_resolution, default_prior, fit
+
+    rng = np.random.default_rng(8)
+    t = np.linspace(0.0, 1.0, 30)
+    n = t.size
+    d = Measurements(np.array(["Lp"] * n), np.full(n, 100.0), np.full(n, 2e-6), np.full(n, 4e-6), t,
+                     2.0 + 0.3 * t + rng.normal(0.0, 0.05, n), np.full(n, 0.05), np.array(["fit"] * n))
+    fe = _ShiftedForward(d)
+    prior = default_prior()
+    f = fit(fe, prior, x0=np.array([1.5, 0.1]))
+    a = _at_resolution(fe, f, prior, "fine")
+    # at the refit's parameters the fine model is 0.1 (2 σ) off on every row; one step
+    # of the linear model removes it exactly
+    assert a["chi2_at_refit"] > f.chi2 + 100 and a["stepped"]
+    assert a["chi2"] == pytest.approx(f.chi2, rel=1e-6) and a["x"][0] == pytest.approx(f.x[0] - 0.1, abs=1e-9)
+
+
+def test_synthetic_aspiration_with_two_pipettes():
+    d = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(100.0,), R_p=(2e-6, 1.5e-6), n_times=3, seed=2)
+    assert len(d) == 6 and sorted(set(d.R_p)) == [1.5e-6, 2e-6]
+    assert "R_p=2/1.5 um" in d.notes[0]
+    # the narrower pipette takes longer to draw the cell in at the same pressure
+    assert d.t[d.R_p == 1.5e-6].max() > d.t[d.R_p == 2e-6].max()

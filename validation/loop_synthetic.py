@@ -120,6 +120,9 @@ def main():
     ap.add_argument("--controls", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--part", choices=["all", "effects", "controls", "report"], default="all")
+    ap.add_argument("--only", default="",
+                    help="with --part effects: rerun only these effects (comma-separated) and keep the other "
+                         "rows of docs/validation/loop_synthetic_effects.json")
     args = ap.parse_args()
     t0 = time.perf_counter()
     from inference.loop import SYNTHETIC_SIZES
@@ -129,11 +132,20 @@ def main():
     common = (dr, fr, disc, args.n_times)
     tasks = []
     if args.part in ("all", "effects"):
-        tasks += [("effect", e, 100 + s) + common for e in SYNTHETIC_SIZES for s in range(args.seeds)]
-        tasks += [("outside", "shear_thickening", 300 + s) + common for s in range(args.seeds)]
+        only = [e for e in args.only.split(",") if e]
+        unknown = set(only) - set(SYNTHETIC_SIZES)
+        if unknown or (only and args.part != "effects"):
+            ap.error(f"--only takes effects of the library ({', '.join(SYNTHETIC_SIZES)}) with --part effects")
+        tasks += [("effect", e, 100 + s) + common for e in (only or SYNTHETIC_SIZES) for s in range(args.seeds)]
+        if not only:
+            tasks += [("outside", "shear_thickening", 300 + s) + common for s in range(args.seeds)]
     if args.part in ("all", "controls"):
         tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
+    if args.part == "effects" and args.only:
+        # the rows of the other effects (and the outside case) stay as they were
+        old = json.loads((OUT / "loop_synthetic_effects.json").read_text())
+        rows = [r for r in old["rows"] if r.get("effect") not in args.only.split(",")]
 
     def save(final: bool):
         # each part's rows so far (a run cut short keeps what it finished)
