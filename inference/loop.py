@@ -831,10 +831,16 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             rivals.append(riv)
         report["rivals"] = rivals
         close = [r for r in rivals if not r["distinguished"]]
+        def _gap(r):
+            g = f"ΔAIC {r['delta_aic_vs_chosen']:+.1f} ± {r['se']:.1f}"
+            if "delta_aic_vs_chosen_fine" in r:
+                g += (f" at resolution {resolution}, {r['delta_aic_vs_chosen_fine']:+.1f} ± {r['se_fine']:.1f} at "
+                      f"{disc['resolution']}")
+            return g + " against the chosen"
+
         if close:
             report["verdict"] += "; " + ", ".join(
-                f"{r['label']} fits nearly as well (ΔAIC {r['delta_aic_vs_chosen']:.1f} ± {r['se']:.1f} worse)"
-                for r in close) + ": these data do not tell them apart"
+                f"{r['label']} fits nearly as well ({_gap(r)})" for r in close) + ": these data do not tell them apart"
     report["n_fe"] = fwd.n_fe
     return report
 
