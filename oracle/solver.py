@@ -160,7 +160,7 @@ class CellState:
     phase_fraction: float = float("nan")
     # and its interface: material marker points (2, m) from the axis (below) to the axis
     # (above), moved with the flow each step; each remesh takes as nucleus the elements
-    # nearest inside this curve, up to ``phase_fraction``
+    # deepest inside this curve, up to ``phase_fraction``
     markers: np.ndarray | None = None
 
 
@@ -337,7 +337,8 @@ class CellSolver:
             W = geo["W"]
             centre = np.array([0.0, float(np.sum(xq[1] * W) / np.sum(W))])
             if self.material.radius < 1.0 and not self.material.homogeneous:
-                # a mesh with size h along the sphere, then the phase on it
+                # a mesh with size interface_factor × h along the sphere, then the phase on
+                # it, and the interface markers (four per element edge along it)
                 h_i = self.res.interface_factor * self.res.h
                 nb = max(int(math.ceil(math.pi * self.material.radius / h_i)), 2)
                 th_ = np.linspace(0.0, math.pi, nb + 1)
@@ -728,7 +729,8 @@ class CellSolver:
     def _move_markers(self, state: CellState, res: StepResult, dt: float) -> np.ndarray:
         """The nucleus interface markers after the step: moved with the velocity
         interpolated linearly from the mesh vertices, the two ends kept on the axis, and a
-        marker inserted at the middle of any segment stretched beyond h/4."""
+        marker inserted at the middle of any segment stretched beyond a quarter of the
+        interface's element size."""
         mk = state.markers
         lam, tri = _locate(state.mesh.p, state.mesh.t, mk)
         u = np.einsum("km,dkm->dm", lam, res.u_vertices[:, state.mesh.t[:, tri]])
@@ -769,13 +771,12 @@ class CellSolver:
         new._cache["geo"] = geo_new
         # the old phase is whole per element, so at each new point it is 0 or 1: the old
         # element's. Made whole per new element at the nucleus' conserved share of the
-        # volume: the integral of the sampled phase is off by a few elements' volume at
-        # each remesh, and those errors added up (a 6 % growth of the nucleus over one
-        # coarse aspiration, and entry times that jumped by 7 % between nearby viscosities)
-        # With the interface markers, the nucleus is the elements deepest inside the marker
-        # curve (by the signed distance of their centroids): the staircase then follows the
-        # moving interface instead of re-sampling the previous staircase at every remesh,
-        # whose errors also added up (entry times jumped between nearby viscosities)
+        # volume (the sampled phase's integral is off by a few elements' volume at each
+        # remesh, and those errors added up: the nucleus grew by 6 % over one coarse
+        # aspiration), taking the elements deepest inside the marker curve (by the signed
+        # distance of their centroids), so the staircase follows the moving interface
+        # instead of re-sampling the previous staircase (entry times had jumped by 7 %
+        # between nearby viscosities)
         rank = None
         if phase is not None and markers is not None:
             xc = np.sum(xq * geo_new["W"], axis=2) / np.sum(geo_new["W"], axis=1)
