@@ -831,6 +831,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             rivals.append(riv)
         report["rivals"] = rivals
         close = [r for r in rivals if not r["distinguished"]]
+
         def _gap(r):
             g = f"ΔAIC {r['delta_aic_vs_chosen']:+.1f} ± {r['se']:.1f}"
             if "delta_aic_vs_chosen_fine" in r:
