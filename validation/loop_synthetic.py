@@ -190,7 +190,8 @@ def main():
              f"Data made at resolution `{dr}`, fitted at `{fr}` ({dtxt}); L_p(t) at {args.n_times} times for 40, 80, "
              f"160, 320 Pa (fitted) and 240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, "
              f"R_cell = 4.25 µm; effect sizes {SYNTHETIC_SIZES}. "
-             f"{summary['wall_s']:.0f} s of wall time (parts summed), {args.workers} worker(s) each." +
+             f"{summary['wall_s']:.0f} s of wall time (parts summed; a part rerun with --only counts its rerun), "
+             f"{args.workers} worker(s) each; each run's own time is in the table." +
              (" **A part was cut short: the runs below are those it finished.**" if getattr(args, "incomplete", False)
               else ""), "",
              "## Acceptance", "",
