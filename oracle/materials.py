@@ -399,14 +399,15 @@ class Compound:
     and G, or a Newtonian liquid (both G infinite).
 
     The nucleus is a material region made of whole elements: at the start those whose
-    centroid lies inside the sphere (the solver refines the mesh to the surface's size h
-    along it), so the interface runs along element edges, where the P2 velocity may kink.
-    The solver carries the phase φ (1 in the nucleus, 0 outside) at the quadrature points
-    (``CellState.phase``), which move with the material between remeshes; on remeshing it
-    is transferred with the stress and made whole per new element again at its volume.
-    The interface is thus a staircase of element edges (the compound drop's relaxation
-    rate converges to its closed form at about first order in h,
-    docs/validation/compound_drop.md). The step coefficients are :class:`Maxwell`'s with
+    centroid lies inside the sphere (the solver refines the mesh to h/2 along it,
+    ``Resolution.interface_factor``), so the interface runs along element edges, where the
+    P2 velocity may kink. The solver carries the phase φ (1 in the nucleus, 0 outside) at
+    the quadrature points (``CellState.phase``), which move with the material between
+    remeshes, and marker points on the interface (``CellState.markers``), moved with the
+    flow; on remeshing the nucleus is the new elements deepest inside the marker curve, up
+    to its share of the volume at the start (``CellState.phase_fraction``). The interface
+    is thus a staircase of element edges (the compound drop's relaxation rate approaches
+    its closed form from below as h falls, docs/validation/compound_drop.md). The step coefficients are :class:`Maxwell`'s with
     each element's μ and G (linear in φ, which is 0 or 1).
 
     Limits: ``radius`` = 0, or a nucleus equal to the cytoplasm, is the homogeneous cell
