@@ -221,6 +221,11 @@ class Forward:
         """The same forward model with other effects, sharing the FE cache (FE count from 0)."""
         return replace(self, effects=tuple(effects), n_fe=0)
 
+    def at_resolution(self, resolution: str) -> "Forward":
+        """The same forward model at another FE resolution, with its own cache (its runs
+        are other runs) and its FE count from 0."""
+        return replace(self, resolution=resolution, n_fe=0, _cache={})
+
     def unpack(self, x):
         p = dict(zip(self.names, x))
         mu, gamma = math.exp(p["log_mu"]), math.exp(p["log_gamma"])
@@ -284,6 +289,10 @@ class Prior:
 
     gaussian: dict
     bounds: dict
+
+    def box(self, names) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the parameters ``names``, as arrays."""
+        return (np.array([self.bounds[n][0] for n in names]), np.array([self.bounds[n][1] for n in names]))
 
     def residuals(self, names, x) -> np.ndarray:
         out = [(x[i] - self.gaussian[n][0]) / self.gaussian[n][1] for i, n in enumerate(names) if n in self.gaussian]
@@ -369,8 +378,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
     unknown = set(fixed) - set(names)
     if unknown:
         raise ValueError(f"cannot fix {sorted(unknown)}: not parameters of this model ({names})")
-    lo = np.array([prior.bounds[n][0] for n in names])
-    hi = np.array([prior.bounds[n][1] for n in names])
+    lo, hi = prior.box(names)
     if x0 is None:
         x0 = np.array([prior.gaussian.get(n, (0.5 * (prior.bounds[n][0] + prior.bounds[n][1]),))[0]
                        if n.startswith("log_") else 0.0 for n in names])
@@ -430,13 +438,20 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
                str(sol.message), J_all, r_all)
 
 
-def _refit_summary(fe, f, base, cand, alpha, moved_by_profile: bool = False) -> dict:
-    """A refit's report entry: its fit summary, ΔAIC against the base fit with the se of
-    the pointwise χ² differences, the Laplace Bayes factor and whether it explains the data."""
-    d_i = base.resid**2 - f.resid**2
+def _aic_gap(resid, resid_ref, extra_k: int) -> tuple[float, float]:
+    """ΔAIC of a model with standardised residuals ``resid`` and ``extra_k`` more
+    parameters than a reference with ``resid_ref`` (positive: the reference is better),
+    and its se from the pointwise χ² differences."""
+    d_i = resid**2 - resid_ref**2
     n = len(d_i)
-    dAIC = float(np.sum(d_i) - 2.0)
-    se = float(math.sqrt(n * np.var(d_i))) if n > 1 else float("nan")
+    return float(np.sum(d_i) + 2.0 * extra_k), float(math.sqrt(n * np.var(d_i))) if n > 1 else float("nan")
+
+
+def _refit_summary(fe, f, base, cand, alpha, moved_by_profile: bool = False) -> dict:
+    """A refit's report entry: its fit summary, ΔAIC against the base fit (positive: the
+    refit is better) with the se of the pointwise χ² differences, the Laplace Bayes factor
+    and whether it explains the data."""
+    dAIC, se = _aic_gap(base.resid, f.resid, -1)
     summ = _fit_summary(fe, f)
     summ.update(effect=cand.name, label=cand.label, delta_aic=dAIC, delta_aic_se=se,
                 log_bayes_factor=f.log_evidence - base.log_evidence, explains=bool(f.p_value >= alpha and dAIC > 0))
@@ -474,8 +489,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     sd = sd if sd > 0 else max(1e-3 * (hi_b - lo_b), 1e-12)
     # the ridge: how the other parameters move with θ under the Laplace posterior
     slope = f.cov[:, i] / f.cov[i, i] if f.cov[i, i] > 0 else np.zeros(len(f.x))
-    lo_x = np.array([prior.bounds[n][0] for n in f.names])
-    hi_x = np.array([prior.bounds[n][1] for n in f.names])
+    lo_x, hi_x = prior.box(f.names)
     all_levels = sorted({level, *extra_levels})
     crits = {lv: float(stats.chi2.ppf(lv, 1)) for lv in all_levels}
     total0 = f.chi2 + f.prior_chi2
@@ -628,10 +642,9 @@ def _at_resolution(fe: Forward, f: Fit, prior: Prior, resolution: str) -> dict:
     fine evaluations instead of a fine refit). A step that does not lower the fine χ² is
     not taken. Returns the fine χ², its standardised residuals (fitted rows) and the
     parameters."""
-    fine = replace(fe, resolution=resolution, n_fe=0, _cache={})
+    fine = fe.at_resolution(resolution)
     d = fe.data.subset(fe.data.role == "fit")
-    lo = np.array([prior.bounds[n][0] for n in fe.names])
-    hi = np.array([prior.bounds[n][1] for n in fe.names])
+    lo, hi = prior.box(fe.names)
 
     def r_all(x):
         r = d.standardise(fine.predict(x, d))
@@ -673,7 +686,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     if discretisation is not None and discretisation != resolution:
         say(f"the oracle's discretisation error: the base fit at resolution {discretisation}")
         coarse_pred = fwd.predict(base.x)
-        fine = replace(fwd, resolution=discretisation, n_fe=0, _cache={})  # its own cache: other FE runs
+        fine = fwd.at_resolution(discretisation)
         fine_pred = fine.predict(base.x)
         with np.errstate(divide="ignore", invalid="ignore"):
             # a log row's δ is relative, as its σ (Measurements): |log(fine/coarse)| × value
@@ -734,6 +747,13 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         report["refits"].append(summ)
         fits[cand.name] = (fe, f)
     fine_of = {}
+
+    def carry(summ):
+        # a refit carried to the discretisation resolution (fine_of, its report entry)
+        fine_of[summ["effect"]] = _at_resolution(*fits[summ["effect"]], prior, disc["resolution"])
+        fwd.n_fe += fine_of[summ["effect"]]["n_fe"]
+        summ["at_discretisation"] = {k: v for k, v in fine_of[summ["effect"]].items() if k != "resid"}
+
     if disc is not None and sum(r["explains"] for r in report["refits"]) > 1:
         # two or more refits explain the data: compare them at the finer resolution too
         # (each carried there by one Gauss-Newton step). The candidates' own discretisation
@@ -742,13 +762,11 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         for r in report["refits"]:
             if r["explains"]:
                 say(f"{r['effect']} at resolution {disc['resolution']}")
-                fine_of[r["effect"]] = _at_resolution(*fits[r["effect"]], prior, disc["resolution"])
-                fwd.n_fe += fine_of[r["effect"]]["n_fe"]
-                r["at_discretisation"] = {k: v for k, v in fine_of[r["effect"]].items() if k != "resid"}
+                carry(r)
+    # the chosen refit: the lowest χ² among those that explain (at the finer resolution
+    # when the refits were carried there)
+    key = (lambda q: fine_of[q["effect"]]["chi2"]) if fine_of else (lambda q: q["chi2"])
     for r in report["refits"]:
-        # the chosen refit: the lowest χ² among those that explain (at the finer
-        # resolution when the refits were carried there)
-        key = (lambda q: fine_of[q["effect"]]["chi2"]) if fine_of else (lambda q: q["chi2"])
         if r["explains"] and (best is None or key(r) < key(best)):
             best = r
     # the refits are the fullest trace (every parameter free): a refitted candidate's rank
@@ -781,9 +799,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             i = report["refits"].index(best)
             best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
             if best["effect"] in fine_of:
-                fine_of[best["effect"]] = _at_resolution(fe, f, prior, disc["resolution"])
-                fwd.n_fe += fine_of[best["effect"]]["n_fe"]
-                best["at_discretisation"] = {k: v for k, v in fine_of[best["effect"]].items() if k != "resid"}
+                carry(best)
             report["refits"][i] = best
             pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         best["profile"] = pr
@@ -816,16 +832,12 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             if r["effect"] == best["effect"] or not r["explains"]:
                 continue
             g = fits[r["effect"]][1]
-            d_i = g.resid**2 - fb.resid**2
-            d_aic = float(np.sum(d_i) + 2.0 * (g.k - fb.k))
-            se = float(math.sqrt(len(d_i) * np.var(d_i))) if len(d_i) > 1 else float("nan")
+            d_aic, se = _aic_gap(g.resid, fb.resid, g.k - fb.k)
             riv = dict(effect=r["effect"], label=r["label"], delta_aic_vs_chosen=d_aic, se=se,
                        distinguished=bool(d_aic > 2.0 * max(se, 1.0)))
             if fine_of:
                 # told apart only if told apart at both resolutions
-                d_f = fine_of[r["effect"]]["resid"] ** 2 - fine_of[best["effect"]]["resid"] ** 2
-                da_f = float(np.sum(d_f) + 2.0 * (g.k - fb.k))
-                se_f = float(math.sqrt(len(d_f) * np.var(d_f))) if len(d_f) > 1 else float("nan")
+                da_f, se_f = _aic_gap(fine_of[r["effect"]]["resid"], fine_of[best["effect"]]["resid"], g.k - fb.k)
                 riv.update(delta_aic_vs_chosen_fine=da_f, se_fine=se_f,
                            distinguished=bool(riv["distinguished"] and da_f > 2.0 * max(se_f, 1.0)))
             rivals.append(riv)

@@ -4,7 +4,7 @@ resolution the loop fits with (validation/loop_synthetic.py makes them finer and
 every effect and the control many times)."""
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
@@ -186,6 +186,9 @@ class _ShiftedForward:
     n_fe: int = 0
     _cache: dict = field(default_factory=dict)
     names = ["log_mu", "shear_b"]
+
+    def at_resolution(self, resolution):
+        return replace(self, resolution=resolution, n_fe=0, _cache={})
 
     def predict(self, x, data=None):
         d = self.data if data is None else data
