@@ -35,6 +35,23 @@ from . import __version__
 from .store import RunRecord, SampleStore, StoreError, compute_key
 from .units import ParameterError, TransitGroups
 
+# the libraries whose versions can change a run's numbers: a remesh made by another gmsh
+# moves a default-resolution indentation stiffness by ~0.6 % (docs/validation/indent_table1.md)
+NUMERIC_PACKAGES = ("numpy", "scipy", "scikit-fem", "gmsh", "qdldl")
+
+
+def environment() -> dict:
+    """Python and the numeric libraries' versions, for a store's provenance."""
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for name in NUMERIC_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
 # default box of the shipped transit data sets (issue: sampling campaigns)
 TRANSIT_BOX = {
     "inv_G_star": (0.0, 0.5),

@@ -11,6 +11,7 @@ A :class:`FrameRecorder` is an ``on_step`` callback of :func:`oracle.solver.simu
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -128,6 +129,16 @@ def render(frame: Frame, path, title: str = "", box=None, clim=None, window=(100
     pressure (Pa) with a colour bar, and the bodies' outlines in black; ``outline``: a
     frame (e.g. the first) whose surface is drawn in grey on top (the paper's
     superimposed configurations); ``show_edges``: the mesh (the paper's Fig. 7)."""
+    import pyvista as pv
+
+    # without a display VTK warns that it has no X server and renders off-screen anyway:
+    # show its errors only (pyvista >= 0.45 has the switch)
+    quiet = pv.vtk_verbosity("error") if hasattr(pv, "vtk_verbosity") else contextlib.nullcontext()
+    with quiet:
+        return _render(frame, path, title, box, clim, window, outline, show_edges)
+
+
+def _render(frame, path, title, box, clim, window, outline, show_edges) -> Path:
     import pyvista as pv
 
     pv.OFF_SCREEN = True

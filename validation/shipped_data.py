@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from oracle import __version__  # noqa: E402
-from oracle.campaign import INDENT_BOX, TRANSIT_BOX, box_design, run_campaign  # noqa: E402
+from oracle.campaign import INDENT_BOX, TRANSIT_BOX, box_design, environment, run_campaign  # noqa: E402
 from oracle.solver import DEFAULT_WALL_BUDGET  # noqa: E402
 from oracle.store import SampleStore  # noqa: E402
 
@@ -94,7 +94,7 @@ def run(name: str, workers: int, limit: int | None) -> None:
         prov = st.provenance
         chunks = prov.get("chunks", [])
         chunks.append(dict(date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                           commit=commit, oracle_tree=tree, oracle_version=__version__, run=summary.run,
+                           commit=commit, oracle_tree=tree, oracle_version=__version__, environment=environment(), run=summary.run,
                            by_status=summary.by_status, wall_s=round(summary.wall_s, 1)))
         st.set_provenance(dict(
             data_set=name, experiment=experiment, design=description, design_points=len(points),
