@@ -161,15 +161,27 @@ def render(out, rate, stem, upper):
     for r in out["refinement"]:
         L.append(f"| {r['variant']} | {r['stiffness']:.4f} | {100 * r['change']:+.2f}% | {r['steps']} | {r['wall_s']:.0f} |")
     c = out["convergence"]
+    asymptotic = 0.5 <= c["order"] <= 4.0
     L += ["", f"Mesh convergence (same step bound): the changes h → h/2 → h/4 are {100 * c['d1']:+.2f} % and "
-          f"{100 * c['d2']:+.2f} % of the default, an observed order {c['order']:.2f}; the Richardson estimate of the "
-          f"mesh-converged stiffness is {c['extrapolated']:.4f} nN/µm, so the default resolution is "
-          f"{100 * c['default_error']:+.2f} % off it and h/2 {100 * c['h2_error']:+.2f} %. Acceptance (h/2 and dt/2 each "
-          f"change the stiffness by ≤ 1 %): h/2 {100 * abs(c['d1']):.3f} %, dt/2 {100 * abs(c['dt2']):.3f} %: "
-          f"{'PASS' if max(abs(c['d1']), abs(c['dt2'])) <= 0.01 else 'FAIL'}. The refinement next to the indenter "
-          f"alone (contact edge h/8, smallest edge h/10) moves the stiffness {100 * c['corner']:+.2f} %: most of the "
-          "mesh error sits where the cell wraps the punch's 0.15 µm corner (force change at h/2 along the loading "
-          "stroke: " + ", ".join(f"{100 * v:+.2f} % at {float(d):g} µm" for d, v in c["force_change"].items()) + ")."]
+          f"{100 * c['d2']:+.2f} % of the default, an observed order {c['order']:.2f}" +
+          (f"; the Richardson estimate of the mesh-converged stiffness is {c['extrapolated']:.4f} nN/µm, so the default "
+           f"resolution is {100 * c['default_error']:+.2f} % off it and h/2 {100 * c['h2_error']:+.2f} %."
+           if asymptotic else ": the three levels are not in the asymptotic range, so no Richardson estimate is "
+           "given."),
+          "", f"Acceptance (h/2 and dt/2 each change the stiffness by ≤ 1 %): h/2 {100 * abs(c['d1']):.3f} %, dt/2 "
+          f"{100 * abs(c['dt2']):.3f} %: {'PASS' if max(abs(c['d1']), abs(c['dt2'])) <= 0.01 else 'FAIL'}. The "
+          f"refinement next to the indenter alone (contact edge h/8, smallest edge h/10) moves the stiffness "
+          f"{100 * c['corner']:+.2f} % (force change at h/2 along the loading stroke: " +
+          ", ".join(f"{100 * v:+.2f} % at {float(d):g} µm" for d, v in c["force_change"].items()) + ").",
+          "", "Reproducibility of the default run (measured outside this script): the same oracle code gave "
+          "3.4860 nN/µm for this case on 2026-12-15 (commit 112a0cc) and 3.5080 on 2026-12-18 with other library "
+          "versions (gmsh 4.15.2, numpy 2.4.6, scipy 1.17.1, scikit-fem 12.0.2), while its h/2 run agreed to 1e-10. "
+          "The two force histories are identical for 50 steps and then part: one remesh came out differently, and "
+          "the stiffness moved by 0.6 %. So a default-resolution stiffness carries a mesh-to-mesh spread of that "
+          "size, and the h/2 and dt/2 changes above carry it too (on 2026-12-15: h/2 +1.00 %, dt/2 −0.57 %). The "
+          "time step is the larger error here: dt/2 lowers the stiffness by 1.2 % from today's default (first-order "
+          "position and stress updates). Meeting ≤ 1 % with margin needs a second-order step, or 600 steps per "
+          "stroke, which doubles the run time (the dt/2 run above took 24 s, the default 10 s; the budget is 10 s)."]
     if upper:
         L += ["", "Against the upper-convected law (indent_table1_upper.md):", "",
               "| fMLP (M) | corotational | upper-convected | ratio |", "|---|---|---|---|"]
