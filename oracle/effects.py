@@ -18,7 +18,13 @@ physical ingredient of the oracle, not a correction of its outputs:
   G_n = μ_n/λ_n (:class:`oracle.materials.Compound`). Off when the radius is 0 or both
   ratios are 1.
 
-Not in the library yet (issue 7 lists it): an fMLP-dependent relaxation time.
+* ``lambda_fmlp`` (exponent β), with ``fmlp_M`` (the run's fMLP concentration, M) and
+  ``lambda_fmlp_ref_M``: a relaxation time that rises with stimulation (Worthen 1989: the
+  hysteresis of the indentation grows with fMLP), λ(c) = λ (1 + c/c_ref)^β at the same
+  modulus G, i.e. the viscosity μ (1 + c/c_ref)^β. The cell's μ and G are those it would
+  have at λ = μ/G (the paper's assumption, λ shared by the levels); β = 0 or c = 0 is the
+  paper's model. It acts where the cell is given in dimensional form with a finite G
+  (:func:`oracle.experiments.indent.run_indent`, :func:`oracle.experiments.aspiration.aspirate`).
 
 :func:`components` turns the dimensional cell and effects into the solver's scaled
 material, tension and film coefficient; it is the one place where they are converted.
@@ -42,17 +48,36 @@ class Effects:
     nucleus_radius: float = 0.0  # / R_cell
     nucleus_mu_ratio: float = 1.0  # μ_nucleus / μ
     nucleus_lambda_ratio: float = 1.0  # λ_nucleus / λ (G_nucleus = μ_nucleus / λ_nucleus)
+    lambda_fmlp: float = 0.0  # β in λ(c) = λ (1 + c / c_ref)^β
+    fmlp_M: float = 0.0  # the run's fMLP concentration c (M)
+    lambda_fmlp_ref_M: float = 1e-9  # c_ref (M)
 
     def __post_init__(self):
         checks = (("shear_b", self.shear_b, 0.0, 0.95), ("dilation_K", self.dilation_K, 0.0, 1e3),
                   ("film", self.film, 0.0, 1e12), ("nucleus_radius", self.nucleus_radius, 0.0, 0.95),
                   ("nucleus_mu_ratio", self.nucleus_mu_ratio, 1e-3, 1e4),
-                  ("nucleus_lambda_ratio", self.nucleus_lambda_ratio, 1e-3, 1e4))
+                  ("nucleus_lambda_ratio", self.nucleus_lambda_ratio, 1e-3, 1e4),
+                  ("lambda_fmlp", self.lambda_fmlp, -2.0, 2.0), ("fmlp_M", self.fmlp_M, 0.0, 1e-2))
         for name, v, lo, hi in checks:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ParameterError(f"effect {name} must be in [{lo:g}, {hi:g}], got {v!r}")
         if not (math.isfinite(self.shear_rate_ref) and self.shear_rate_ref > 0):
             raise ParameterError(f"shear_rate_ref must be a positive rate in 1/s, got {self.shear_rate_ref!r}")
+        if not (isinstance(self.lambda_fmlp_ref_M, (int, float)) and math.isfinite(self.lambda_fmlp_ref_M)
+                and self.lambda_fmlp_ref_M > 0):
+            raise ParameterError(f"lambda_fmlp_ref_M must be a positive concentration in M, got "
+                                 f"{self.lambda_fmlp_ref_M!r}")
+
+    @property
+    def relaxation_factor(self) -> float:
+        """λ(c)/λ = (1 + c/c_ref)^β: the factor on the viscosity at the same modulus."""
+        return (1.0 + self.fmlp_M / self.lambda_fmlp_ref_M) ** self.lambda_fmlp
+
+    def viscosity(self, mu: float, G: float) -> float:
+        """The cell's viscosity with the fMLP-dependent relaxation time: μ (1 + c/c_ref)^β
+        for a finite G (λ = μ/G grows at the same G); a liquid drop (G = ∞, λ = 0) is left
+        as it is."""
+        return mu * self.relaxation_factor if math.isfinite(G) else mu
 
     @property
     def nucleus(self) -> bool:
@@ -60,10 +85,11 @@ class Effects:
 
     @property
     def is_null(self) -> bool:
-        return self.shear_b == 0.0 and self.dilation_K == 0.0 and self.film == 0.0 and not self.nucleus
+        return (self.shear_b == 0.0 and self.dilation_K == 0.0 and self.film == 0.0 and not self.nucleus
+                and self.lambda_fmlp == 0.0)
 
     def active(self) -> list[str]:
-        on = [n for n in ("shear_b", "dilation_K", "film") if getattr(self, n) != 0.0]
+        on = [n for n in ("shear_b", "dilation_K", "film", "lambda_fmlp") if getattr(self, n) != 0.0]
         return on + (["nucleus"] if self.nucleus else [])
 
     def as_dict(self) -> dict:

@@ -122,7 +122,8 @@ def test_components_are_the_papers_model_when_all_effects_are_off():
 @pytest.mark.parametrize("bad", [dict(shear_b=-0.1), dict(shear_b=1.0), dict(dilation_K=float("nan")),
                                  dict(film=-1.0), dict(shear_rate_ref=0.0), dict(nucleus_radius=1.2),
                                  dict(nucleus_radius=0.5, nucleus_mu_ratio=0.0),
-                                 dict(nucleus_lambda_ratio=float("inf"))])
+                                 dict(nucleus_lambda_ratio=float("inf")), dict(lambda_fmlp=3.0),
+                                 dict(fmlp_M=-1e-9), dict(lambda_fmlp_ref_M=0.0)])
 def test_bad_effect_parameters_are_refused(bad):
     with pytest.raises(ParameterError):
         Effects(**bad)
@@ -253,3 +254,40 @@ def test_nucleus_keeps_its_volume_through_an_aspiration(monkeypatch):
     assert 0.18 < f0 < 0.25  # about 0.6³ of the cell
     for fraction, got, largest in shares:
         assert fraction == f0 and abs(got - f0) <= largest
+
+
+def test_fmlp_relaxation_time_is_the_viscosity_at_the_same_modulus():
+    """λ(c) = λ (1 + c/c_ref)^β at the same G: the indentation with the effect is the
+    indentation of a cell with μ (1 + c/c_ref)^β, to the bit; β = 0 or c = 0 is the paper's
+    cell; a longer λ relaxes less during the stroke, so the peak force rises with c, and a
+    liquid drop (λ = 0) is left alone."""
+    from dataclasses import replace
+
+    from oracle.experiments.indent import IndentProtocol, run_indent
+
+    e = Effects(lambda_fmlp=0.3, fmlp_M=1e-6)
+    assert e.relaxation_factor == pytest.approx(1001.0**0.3)
+    assert e.active() == ["lambda_fmlp"] and not e.is_null
+    assert Effects(lambda_fmlp=0.3).relaxation_factor == 1.0
+    assert e.viscosity(30.8, math.inf) == 30.8
+    cell = IndentProtocol(G=185.0, mu=30.8, gamma=31e-6)
+
+    def run(protocol, effects=None):
+        return run_indent(protocol, resolution="coarse", steps_per_stroke=60, effects=effects)
+
+    base = run(cell)
+    assert np.array_equal(run(cell, Effects(lambda_fmlp=0.3)).force, base.force)  # c = 0
+    assert np.array_equal(run(cell, Effects(fmlp_M=1e-6)).force, base.force)  # β = 0
+    with_effect = run(cell, e)
+    same_mu = run(replace(cell, mu=30.8 * e.relaxation_factor))
+    assert np.array_equal(with_effect.force, same_mu.force)
+    assert with_effect.protocol.mu == pytest.approx(30.8 * e.relaxation_factor)
+    peaks = [run(cell, Effects(lambda_fmlp=0.3, fmlp_M=c)).peak_force for c in (0.0, 1e-9, 1e-7)]
+    assert peaks[0] < peaks[1] < peaks[2]
+
+
+def test_fmlp_relaxation_time_in_aspiration_leaves_a_liquid_drop_alone():
+    drop = aspirate(2e-6, 4.25e-6, 200.0, 100.0, 27e-6, resolution="coarse")
+    same = aspirate(2e-6, 4.25e-6, 200.0, 100.0, 27e-6, resolution="coarse", effects=Effects(lambda_fmlp=0.5,
+                                                                                               fmlp_M=1e-6))
+    assert np.array_equal(drop.Lp, same.Lp)

@@ -174,12 +174,16 @@ def aspirate(R_p: float, R_cell: float, dP: float, mu: float, gamma: float, G: f
     excess pressure dP (Pa), viscosity mu (Pa·s; with shear-thinning its value at
     ``effects.shear_rate_ref``), cortical tension gamma (N/m), modulus G (Pa; ∞ for the
     liquid drop), mouth edge radius ``edge`` as a fraction of R_cell. ``material``: a
-    law of the user's own, or a callable (mu, dP) -> law in the scaled units."""
+    law of the user's own, or a callable (mu, dP) -> law in the scaled units. With
+    ``effects.lambda_fmlp`` the cell's viscosity is μ (1 + c/c_ref)^β (its relaxation time
+    at the run's fMLP concentration, :class:`oracle.effects.Effects`)."""
     for name, v in (("R_p", R_p), ("R_cell", R_cell), ("dP", dP), ("mu", mu)):
         if not (math.isfinite(v) and v > 0):
             raise ParameterError(f"{name} must be positive and finite, got {v!r}")
     if not (math.isfinite(gamma) and gamma >= 0):
         raise ParameterError(f"gamma must be non-negative and finite, got {gamma!r}")
+    if effects is not None:
+        mu = effects.viscosity(mu, G)  # an fMLP-dependent relaxation time: λ(c) at the same G
     R_star = R_p / R_cell
     res = run_aspiration(R_star, edge, gamma / (dP * R_p), resolution=resolution, t_star_max=t_star_max,
                          G_star=G / dP, effects=effects, mu=mu, dP=dP, R_cell=R_cell, material=material)

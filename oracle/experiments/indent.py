@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.integrate import trapezoid
@@ -140,12 +140,17 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
                on_step=None, effects=None, objective_rate: str = DEFAULT_RATE) -> IndentResult:
     """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
     the paper's model (shear-thinning, dilation tension; a film has no wall to act on here
-    except the indenter and the substrate, whose contact it drags). ``objective_rate``:
+    except the indenter and the substrate, whose contact it drags; an fMLP-dependent
+    relaxation time, ``effects.lambda_fmlp`` at ``effects.fmlp_M``). ``objective_rate``:
     "corotational" (default since 0.5.0, the paper's formulation) or "upper"
     (:class:`oracle.materials.Maxwell`)."""
     t_wall = time.perf_counter()
     protocol.validate()
     check_rate(objective_rate)
+    if effects is not None and effects.lambda_fmlp != 0.0:
+        # an fMLP-dependent relaxation time: λ(c) = λ (1 + c/c_ref)^β at the same G; the
+        # result's protocol holds the viscosity the cell ran with
+        protocol = replace(protocol, mu=effects.viscosity(protocol.mu, protocol.G))
     res = effective_resolution(protocol, resolution, steps_per_stroke)
     L = protocol.R_cell
     S = protocol.G
