@@ -44,15 +44,16 @@ def cmd_loop(args, emit, CLIError):
             raise CLIError("--mu-prior: median and log-sd must be positive")
         prior.gaussian["log_mu"] = (math.log(med), lsd)
     try:
-        G = math.inf if args.G == "inf" else float(args.G)
+        G = math.inf if args.G == "inf" else None if args.G == "fit" else float(args.G)
     except ValueError:
-        raise CLIError(f"--G must be a modulus in Pa or inf, got {args.G!r}") from None
-    if not G > 0:
+        raise CLIError(f"--G must be a modulus in Pa, inf or fit, got {args.G!r}") from None
+    if G is not None and not G > 0:
         raise CLIError(f"--G must be positive, got {args.G!r}")
     order = ["coarse", "default", "fine"]
     if args.discretisation and order.index(args.discretisation) <= order.index(args.resolution):
         raise CLIError(f"--discretisation must be finer than --resolution {args.resolution}, got {args.discretisation}")
-    rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, shear_rate_ref=args.shear_rate_ref,
+    rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, indent_resolution=args.resolution,
+                   shear_rate_ref=args.shear_rate_ref,
                    discretisation=args.discretisation,
                    progress=None if args.json else (lambda m: print("  " + m, flush=True)))
     files = write_report(rep, data, args.out)
@@ -68,7 +69,9 @@ def add_parsers(sub, wrap):
     pl = sub.add_parser("loop", help="closed loop: fit, find the residual, trace it to an effect, add it, report")
     pl.add_argument("--data", required=True, help="loop measurement CSV (inference/loop.py: kind, dP_Pa, ...)")
     pl.add_argument("--out", required=True, help="output directory (report.json, report.md, residuals.png)")
-    pl.add_argument("--G", default="inf", help="cell modulus in Pa, or inf for the liquid drop (default)")
+    pl.add_argument("--G", default="inf",
+                    help="cell modulus in Pa, inf for the liquid drop (default), or fit: fitted, one per fMLP level "
+                         "(indentation force curves)")
     pl.add_argument("--mu-prior", help="log-normal prior on mu as MEDIAN,LOG_SD (e.g. from an indentation calibration)")
     pl.add_argument("--tensions", help="literature tensions for the gamma prior (default data/measured/cortical_tension.csv)")
     pl.add_argument("--shear-rate-ref", type=float, default=1.0,

@@ -13,9 +13,12 @@
    A scan of each candidate's size (base parameters held, μ re-optimised) measures what
    a finite effect can explain, which the first-order score can miss; candidates are
    ranked by the larger of the two (S, or the scan's Δχ²), and the refitted ones (step 4)
-   finally by the Δχ² of their refit when that is larger: two effects whose signatures
-   are alike (a film and a viscous nucleus both slow the late entry) are told apart by
-   the refit, with every parameter free, not by the scan.
+   by the Δχ² of their refit when that is larger: two effects whose signatures are alike
+   (a film and a viscous nucleus both slow the late entry) are told apart by the refit,
+   with every parameter free, not by the scan. The final ranking puts the refits that
+   explain the data first, in the order of the comparison that chose among them (at the
+   finer resolution when they were carried there, step 4), each candidate's
+   ``ranked_by`` saying which.
 4. **Add** the leading candidates (best first, at most ``max_refits``), starting each refit
    at the scan's best size,
    refit each, and compare with the base model: ΔAIC with its standard error from the
@@ -49,7 +52,9 @@ from oracle.experiments.indent import IndentProtocol, run_indent
 from .data import DataError, _num, _read
 
 KINDS = {"Lp": "aspirated length L_p (µm) at time t_s", "mu_app": "apparent viscosity (Pa·s) by the m = 6 relation",
-         "stiffness": "indentation stiffness (nN/µm), Worthen 1989 protocol"}
+         "stiffness": "indentation stiffness (nN/µm), Worthen 1989 protocol",
+         "force": "indentation force (nN) at time t_s of the Worthen 1989 protocol (loading, then unloading)"}
+INDENT_KINDS = ("stiffness", "force")  # rows made by an indentation
 
 
 # --------------------------------------------------------------------------- data
@@ -59,7 +64,9 @@ class Measurements:
     (Lp | mu_app | stiffness), ``dP_Pa``, ``R_p_um``, ``R_cell_um``, ``t_s`` (Lp only),
     ``value``, ``sigma`` (standard error, same unit as value; for mu_app and stiffness rows
     it is read as a relative error σ/value on log value), ``role`` (fit | heldout),
-    ``source``. Indentation rows use R_cell_um and ignore dP_Pa, R_p_um, t_s."""
+    ``source``, and optionally ``fmlp_M`` (the cells' fMLP concentration, M; 0 when the
+    column is absent). Indentation rows (stiffness, force) use R_cell_um and ignore dP_Pa
+    and R_p_um; force rows are read at t_s."""
 
     kind: np.ndarray
     dP: np.ndarray  # Pa
@@ -72,6 +79,11 @@ class Measurements:
     source: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     path: str = ""
+    fmlp: np.ndarray | None = None  # M; zeros when not given
+
+    def __post_init__(self):
+        if self.fmlp is None:
+            self.fmlp = np.zeros(len(self.value))
 
     def __len__(self):
         return len(self.value)
@@ -79,8 +91,9 @@ class Measurements:
     @property
     def log_scale(self) -> np.ndarray:
         """Rows whose error is relative (viscosities, stiffnesses: positive and spread over
-        decades): their residual is taken in log, with σ/value as its standard error."""
-        return self.kind != "Lp"
+        decades): their residual is taken in log, with σ/value as its standard error.
+        Lengths and forces (a force goes to zero as the indenter leaves) are absolute."""
+        return np.isin(self.kind, ("mu_app", "stiffness"))
 
     def standardise(self, pred) -> np.ndarray:
         """(prediction − measurement)/σ per row; in log for the relative-error rows. A
@@ -95,24 +108,25 @@ class Measurements:
     def subset(self, mask) -> "Measurements":
         m = np.asarray(mask, dtype=bool)
         return Measurements(self.kind[m], self.dP[m], self.R_p[m], self.R_cell[m], self.t[m], self.value[m],
-                            self.sigma[m], self.role[m], [s for s, k in zip(self.source, m) if k], self.notes, self.path)
+                            self.sigma[m], self.role[m], [s for s, k in zip(self.source, m) if k], self.notes, self.path,
+                            self.fmlp[m])
 
     def write(self, path, notes=()):
         with open(path, "w", newline="") as fh:
             for n in list(notes) or self.notes:
                 fh.write(f"# {n}\n")
             w = csv.writer(fh)
-            w.writerow(["kind", "dP_Pa", "R_p_um", "R_cell_um", "t_s", "value", "sigma", "role", "source"])
+            w.writerow(["kind", "dP_Pa", "R_p_um", "R_cell_um", "t_s", "value", "sigma", "role", "source", "fmlp_M"])
             for i in range(len(self)):
                 w.writerow([self.kind[i], f"{self.dP[i]:.6g}", f"{self.R_p[i] * 1e6:.6g}", f"{self.R_cell[i] * 1e6:.6g}",
                             f"{self.t[i]:.6g}", f"{self.value[i]:.6g}", f"{self.sigma[i]:.6g}", self.role[i],
-                            self.source[i] if self.source else ""])
+                            self.source[i] if self.source else "", f"{self.fmlp[i]:.6g}"])
 
 
 def read_measurements(path) -> Measurements:
     need = ["kind", "dP_Pa", "R_p_um", "R_cell_um", "t_s", "value", "sigma", "role"]
     rows, notes = _read(path, need)
-    out = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source")}
+    out = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source", "fmlp")}
     for i, row in enumerate(rows, start=1):
         kind = (row["kind"] or "").strip()
         if kind not in KINDS:
@@ -120,21 +134,24 @@ def read_measurements(path) -> Measurements:
         role = (row["role"] or "").strip()
         if role not in ("fit", "heldout"):
             raise DataError(f"{path}: row {i}: role must be fit or heldout, got {role!r}")
-        asp = kind != "stiffness"
+        asp = kind not in INDENT_KINDS
         out["kind"].append(kind)
         out["role"].append(role)
         out["dP"].append(_num(path, i, row, "dP_Pa", positive=asp) if asp else float("nan"))
         out["R_p"].append(_num(path, i, row, "R_p_um", positive=asp) * 1e-6 if asp else float("nan"))
         out["R_cell"].append(_num(path, i, row, "R_cell_um", positive=True) * 1e-6)
-        out["t"].append(_num(path, i, row, "t_s", positive=True) if kind == "Lp" else float("nan"))
-        out["value"].append(_num(path, i, row, "value", positive=True))
+        out["t"].append(_num(path, i, row, "t_s", positive=True) if kind in ("Lp", "force") else float("nan"))
+        # a force may be read slightly negative (noise on a vanishing force at the end of unloading)
+        out["value"].append(_num(path, i, row, "value", positive=kind != "force"))
+        out["fmlp"].append(_num(path, i, row, "fmlp_M", positive=True, allow_zero=True)
+                           if (row.get("fmlp_M") or "").strip() else 0.0)
         out["sigma"].append(_num(path, i, row, "sigma", positive=True))
         out["source"].append((row.get("source") or "").strip())
         if asp and out["R_p"][-1] >= out["R_cell"][-1]:
             raise DataError(f"{path}: row {i}: the pipette (R_p) must be narrower than the cell (R_cell)")
     arr = {k: np.array(v) if k != "source" else v for k, v in out.items()}
     return Measurements(arr["kind"], arr["dP"], arr["R_p"], arr["R_cell"], arr["t"], arr["value"], arr["sigma"],
-                        arr["role"], arr["source"], notes, str(path))
+                        arr["role"], arr["source"], notes, str(path), arr["fmlp"])
 
 
 # --------------------------------------------------------------------------- candidates
@@ -145,7 +162,8 @@ class Candidate:
     :class:`oracle.effects.Effects` (``film_rel`` = film R_cell / μ, so that the film
     keeps the viscosity's time-scale similarity; ``nucleus_rel`` = μ_nucleus/μ − 1 for a
     concentric nucleus of radius :data:`NUCLEUS_RADIUS` R_cell with the cytoplasm's
-    relaxation time, relative for the same reason)."""
+    relaxation time, relative for the same reason; ``lambda_fmlp`` = β of a relaxation
+    time λ (1 + c/1 nM)^β at each row's fMLP concentration c)."""
 
     name: str
     label: str
@@ -162,6 +180,8 @@ class Candidate:
             d["film"] = value * mu / R_cell
         elif self.name == "nucleus_rel":
             d.update(nucleus_radius=NUCLEUS_RADIUS, nucleus_mu_ratio=1.0 + value, nucleus_lambda_ratio=1.0)
+        elif self.name == "lambda_fmlp":
+            d["lambda_fmlp"] = value  # at the row's fmlp_M, which the base effects carry
         else:  # pragma: no cover - the library below is closed
             raise KeyError(self.name)
         return Effects(**d)
@@ -177,13 +197,23 @@ LIBRARY = (
     Candidate("dilation_K", "tension rising with area dilation, K", 60.0, 1.0),
     Candidate("film_rel", "plasma lubrication film, (μ_p/δ) R_cell/μ", 20.0, 0.5),
     Candidate("nucleus_rel", f"viscous nucleus ({NUCLEUS_RADIUS:g} R_cell), μ_n/μ − 1", 30.0, 0.5),
+    Candidate("lambda_fmlp", "relaxation time rising with fMLP, λ ∝ (1 + c/1 nM)^β", 1.0, 0.05),
 )
 
 
-# effect sizes that matter for the synthetic aspiration design of the tests and of
-# validation/loop_synthetic.py (40–320 Pa, R_p 2 µm, 0.05 µm noise): each makes the base
-# model's χ²/dof several times the noise's
-SYNTHETIC_SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0, "nucleus_rel": 9.0}
+# effect sizes that matter for the synthetic designs of the tests and of
+# validation/loop_synthetic.py (aspiration at 40–320 Pa, R_p 2 µm, 0.05 µm noise; for
+# lambda_fmlp, indentation force curves at the three fMLP levels, 2 % noise): each makes
+# the base model's χ²/dof several times the noise's
+SYNTHETIC_SIZES = {"shear_b": 0.3, "dilation_K": 40.0, "film_rel": 10.0, "nucleus_rel": 9.0, "lambda_fmlp": 0.15}
+# the effects that act only across fMLP levels: their synthetic data are indentation
+# curves at the levels of Table 1 (:func:`synthetic_indentation`), not aspiration
+LEVEL_EFFECTS = ("lambda_fmlp",)
+
+
+def level_name(fmlp: float) -> str:
+    """The parameter name of the log modulus of the cells at fMLP concentration ``fmlp``."""
+    return f"log_G_{fmlp:g}M"
 
 
 def candidate(name: str) -> Candidate:
@@ -199,7 +229,11 @@ class Forward:
     """Predictions of a measurement set from the FE oracle. Parameters: ``log_mu``
     (Pa·s; with shear-thinning the viscosity at 1/s), ``log_gamma`` (N/m), ``log_G`` (Pa,
     only if ``G`` is None: fitted) and the effects in ``effects`` (names of
-    :data:`LIBRARY`). ``G`` fixed (∞: liquid drop)."""
+    :data:`LIBRARY`). ``G`` fixed (∞: liquid drop). Rows at several fMLP levels: with a
+    fitted G, each level above the lowest has its own modulus ``log_G_<c>M`` and the
+    viscosity that keeps the lowest level's relaxation time, μ_c = μ G_c/G (the paper's
+    assumption: λ shared by the levels, which the ``lambda_fmlp`` effect breaks); ``log_mu``
+    and ``log_G`` are the lowest level's."""
 
     data: Measurements
     effects: tuple = ()
@@ -208,13 +242,21 @@ class Forward:
     resolution: str = "coarse"
     mu_ref: float = 100.0
     indent_resolution: str = "coarse"
+    indent_steps: int = 300  # time steps per indentation stroke
     shear_rate_ref: float = 1.0  # 1/s: the rate at which a shear-thinning μ is the cell's μ
     n_fe: int = 0
     _cache: dict = field(default_factory=dict)
 
     @property
+    def levels(self) -> list[float]:
+        """The fMLP concentrations of the rows (M), lowest first."""
+        return sorted({float(c) for c in self.data.fmlp})
+
+    @property
     def names(self) -> list[str]:
-        base = ["log_mu", "log_gamma"] + (["log_G"] if self.G is None else [])
+        base = ["log_mu", "log_gamma"]
+        if self.G is None:
+            base += ["log_G"] + [level_name(c) for c in self.levels[1:]]
         return base + list(self.effects)
 
     def with_effects(self, effects) -> "Forward":
@@ -222,9 +264,9 @@ class Forward:
         return replace(self, effects=tuple(effects), n_fe=0)
 
     def at_resolution(self, resolution: str) -> "Forward":
-        """The same forward model at another FE resolution, with its own cache (its runs
-        are other runs) and its FE count from 0."""
-        return replace(self, resolution=resolution, n_fe=0, _cache={})
+        """The same forward model at another FE resolution (aspiration and indentation),
+        with its own cache (its runs are other runs) and its FE count from 0."""
+        return replace(self, resolution=resolution, indent_resolution=resolution, n_fe=0, _cache={})
 
     def unpack(self, x):
         p = dict(zip(self.names, x))
@@ -232,18 +274,39 @@ class Forward:
         G = math.exp(p["log_G"]) if self.G is None else self.G
         return p, mu, gamma, G
 
-    def _eff(self, p, mu, R_cell):
-        e = Effects(shear_rate_ref=self.shear_rate_ref)
+    def at_level(self, p, mu, G, fmlp):
+        """(μ, G) of the cells at fMLP concentration ``fmlp``: the lowest level's, or with a
+        fitted G the level's own modulus at the lowest level's relaxation time."""
+        if self.G is None and fmlp != self.levels[0]:
+            G_c = math.exp(p[level_name(fmlp)])
+            return mu * G_c / G, G_c
+        return mu, G
+
+    def _eff(self, p, mu, R_cell, fmlp=0.0):
+        e = Effects(shear_rate_ref=self.shear_rate_ref, fmlp_M=float(fmlp))
         for n in self.effects:
             e = candidate(n).effects(max(p[n], 0.0), mu, R_cell, e)
         return e
 
-    def _aspiration(self, dP, R_p, R_cell, mu, gamma, G, p):
+    @staticmethod
+    def _key_effects(eff: Effects) -> tuple:
+        # the run's effects as a cache key; the fMLP-dependent relaxation time enters the
+        # run only through the viscosity it gives (oracle.effects.Effects.viscosity), which
+        # the key holds, so a level where it changes nothing (c = 0, or a liquid drop)
+        # shares its run with the base model
+        d = eff.as_dict()
+        for k in ("lambda_fmlp", "fmlp_M", "lambda_fmlp_ref_M"):
+            d.pop(k)
+        return tuple(round(v, 10) for v in d.values())
+
+    def _aspiration(self, dP, R_p, R_cell, mu, gamma, G, p, fmlp=0.0):
+        mu, G = self.at_level(p, mu, G, fmlp)
         scal = math.isinf(G)
         mu_run = self.mu_ref if scal else mu
-        eff = self._eff(p, mu_run, R_cell)
-        key = ("asp", dP, R_p, R_cell, round(math.log(gamma), 10), None if scal else round(math.log(mu), 10),
-               None if scal else G, tuple(round(max(p[n], 0.0), 10) for n in self.effects))
+        eff = self._eff(p, mu_run, R_cell, fmlp)
+        key = ("asp", dP, R_p, R_cell, round(math.log(gamma), 10),
+               None if scal else round(math.log(eff.viscosity(mu, G)), 10), None if scal else G,
+               self._key_effects(eff))
         if key not in self._cache:
             r = aspirate(R_p, R_cell, dP, mu_run, gamma, G=G, edge=self.edge, effects=eff, resolution=self.resolution)
             self.n_fe += 1
@@ -253,15 +316,19 @@ class Forward:
         k = (mu / self.mu_ref) ** (1.0 / (1.0 - eff.shear_b)) if scal else 1.0
         return t * k, Lp, mu_app * k, status
 
-    def _indent(self, R_cell, mu, gamma, G, p):
-        eff = self._eff(p, mu, R_cell)
-        key = ("ind", R_cell, round(math.log(mu), 10), round(math.log(gamma), 10), round(math.log(G), 10),
-               tuple(round(max(p[n], 0.0), 10) for n in self.effects))
+    def _indent(self, R_cell, mu, gamma, G, p, fmlp=0.0):
+        """(stiffness nN/µm, t s, force nN) of the indentation of the cells at ``fmlp``."""
+        mu, G = self.at_level(p, mu, G, fmlp)
+        eff = self._eff(p, mu, R_cell, fmlp)
+        key = ("ind", R_cell, round(math.log(eff.viscosity(mu, G)), 10), round(math.log(gamma), 10),
+               round(math.log(G), 10), self._key_effects(eff))
         if key not in self._cache:
             r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell), resolution=self.indent_resolution,
-                           effects=eff)
+                           steps_per_stroke=self.indent_steps, effects=eff)
             self.n_fe += 1
-            self._cache[key] = r.stiffness * 1e3 if r.status == "ok" else float("nan")
+            ok = r.status == "ok"
+            self._cache[key] = (r.stiffness * 1e3 if ok else float("nan"), r.t if ok else np.zeros(0),
+                                r.force * 1e9 if ok else np.zeros(0))
         return self._cache[key]
 
     def predict(self, x, data: Measurements | None = None) -> np.ndarray:
@@ -269,12 +336,16 @@ class Forward:
         p, mu, gamma, G = self.unpack(x)
         out = np.empty(len(d))
         for i in range(len(d)):
-            if d.kind[i] == "stiffness":
+            if d.kind[i] in INDENT_KINDS:
                 if math.isinf(G):
-                    raise ValueError("stiffness data need a finite G (a liquid drop has no indentation stiffness)")
-                out[i] = self._indent(d.R_cell[i], mu, gamma, G, p)
+                    raise ValueError("indentation data need a finite G (a liquid drop has no indentation stiffness)")
+                k, t, F = self._indent(d.R_cell[i], mu, gamma, G, p, d.fmlp[i])
+                if d.kind[i] == "stiffness":
+                    out[i] = k
+                else:
+                    out[i] = np.interp(d.t[i], t, F) if len(t) else float("nan")
                 continue
-            t, Lp, mu_app, status = self._aspiration(d.dP[i], d.R_p[i], d.R_cell[i], mu, gamma, G, p)
+            t, Lp, mu_app, status = self._aspiration(d.dP[i], d.R_p[i], d.R_cell[i], mu, gamma, G, p, d.fmlp[i])
             if d.kind[i] == "Lp":
                 out[i] = np.interp(d.t[i], t, Lp) * 1e6 if len(t) else float("nan")
             else:
@@ -285,14 +356,21 @@ class Forward:
 # --------------------------------------------------------------------------- fitting
 @dataclass
 class Prior:
-    """Gaussian priors on log parameters (mean, sd) and box bounds for all."""
+    """Gaussian priors on log parameters (mean, sd) and box bounds for all. A level's
+    modulus ``log_G_<c>M`` has the bounds of ``log_G`` unless it has its own, and a Gaussian
+    prior only if one is given under its own name."""
 
     gaussian: dict
     bounds: dict
 
+    def bound(self, name) -> tuple[float, float]:
+        if name not in self.bounds and name.startswith("log_G_"):
+            return self.bounds["log_G"]
+        return self.bounds[name]
+
     def box(self, names) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of the parameters ``names``, as arrays."""
-        return (np.array([self.bounds[n][0] for n in names]), np.array([self.bounds[n][1] for n in names]))
+        return (np.array([self.bound(n)[0] for n in names]), np.array([self.bound(n)[1] for n in names]))
 
     def residuals(self, names, x) -> np.ndarray:
         out = [(x[i] - self.gaussian[n][0]) / self.gaussian[n][1] for i, n in enumerate(names) if n in self.gaussian]
@@ -352,12 +430,19 @@ class Fit:
         return float(self.x[i]), float(self.x[i] - z * sd), float(self.x[i] + z * sd), sd
 
 
-def _jacobian(fun, x, names, bounds, f0):
+def _step(name: str) -> float:
+    """The finite-difference step of a parameter."""
+    if name.startswith("log_G_"):
+        return STEPS["log_G"]
+    return STEPS.get(name) or candidate(name).step
+
+
+def _jacobian(fun, x, names, prior, f0):
     J = np.empty((len(f0), len(x)))
     for j, n in enumerate(names):
-        h = STEPS.get(n) or candidate(n).step
+        h = _step(n)
         xp = x.copy()
-        if xp[j] + h > bounds[n][1]:
+        if xp[j] + h > prior.bound(n)[1]:
             h = -h
         xp[j] += h
         J[:, j] = (fun(xp) - f0) / h
@@ -380,8 +465,8 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         raise ValueError(f"cannot fix {sorted(unknown)}: not parameters of this model ({names})")
     lo, hi = prior.box(names)
     if x0 is None:
-        x0 = np.array([prior.gaussian.get(n, (0.5 * (prior.bounds[n][0] + prior.bounds[n][1]),))[0]
-                       if n.startswith("log_") else 0.0 for n in names])
+        x0 = np.array([prior.gaussian.get(n, (0.5 * sum(prior.bound(n)),))[0] if n.startswith("log_") else 0.0
+                       for n in names])
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
     free = np.array([n not in fixed for n in names])
     x_fix = x0.copy()
@@ -402,7 +487,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         return np.concatenate([r, prior.residuals(names, x)])
 
     def jac(xf):
-        return _jacobian(resid, xf, free_names, prior.bounds, resid(xf))
+        return _jacobian(resid, xf, free_names, prior, resid(xf))
 
     sol = optimize.least_squares(resid, x0[free], jac=jac, bounds=(lo[free], hi[free]), method="trf",
                                  x_scale="jac", max_nfev=max_iter, xtol=xtol, ftol=ftol)
@@ -429,7 +514,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         if nme in prior.gaussian:
             log_prior_norm -= math.log(prior.gaussian[nme][1] * math.sqrt(2 * math.pi))
         else:
-            log_prior_norm -= math.log(prior.bounds[nme][1] - prior.bounds[nme][0])
+            log_prior_norm -= math.log(prior.bound(nme)[1] - prior.bound(nme)[0])
     sign, logdet = np.linalg.slogdet(cov[np.ix_(free, free)])
     log_ev = float(-0.5 * (chi2 + prior_chi2) + log_norm + log_prior_norm + 0.5 * len(x) * math.log(2 * math.pi)
                    + 0.5 * (logdet if sign > 0 else -np.inf))
@@ -485,7 +570,7 @@ def profile_interval(fwd: Forward, prior: Prior, f: Fit, name: str, level: float
     per level and side."""
     m, _, _, sd = f.interval(name, level)
     i = f.names.index(name)
-    lo_b, hi_b = prior.bounds[name]
+    lo_b, hi_b = prior.bound(name)
     sd = sd if sd > 0 else max(1e-3 * (hi_b - lo_b), 1e-12)
     # the ridge: how the other parameters move with θ under the Laplace posterior
     slope = f.cov[:, i] / f.cov[i, i] if f.cov[i, i] > 0 else np.zeros(len(f.x))
@@ -591,7 +676,7 @@ def scan(fwd: Forward, base: Fit, cand: Candidate, prior: Prior) -> dict:
     best = dict(value=0.0, total=base_total, x=np.concatenate([base.x, [0.0]]))
     for v in [cand.step] + [f * cand.upper for f in SCAN]:
         x = np.concatenate([base.x, [v]])
-        if math.isinf(fwd.G):
+        if fwd.G is not None and math.isinf(fwd.G):
             def f_mu(m, x=x):
                 y = x.copy()
                 y[i_mu] = m
@@ -662,10 +747,42 @@ def _at_resolution(fe: Forward, f: Fit, prior: Prior, resolution: str) -> dict:
                 stepped=stepped, resid=r[:n], n_fe=fine.n_fe)
 
 
+def _start(fwd: Forward, prior: Prior, passes: int = 2) -> np.ndarray | None:
+    """A starting point for the base fit of indentation rows with a fitted G: the prior's
+    centre, with each fMLP level's modulus scaled so that the level's indentation rows are
+    matched in the least-squares sense (forces and stiffnesses scale nearly as G at a fixed
+    relaxation time), the lowest level's viscosity with it (its λ kept). None when there
+    is nothing to scale. ``passes`` rescalings, one FE run per level each."""
+    d = fwd.data
+    rows = (d.role == "fit") & np.isin(d.kind, INDENT_KINDS)
+    if fwd.G is not None or not rows.any():
+        return None
+    names = fwd.names
+    x = np.array([prior.gaussian.get(n, (0.5 * sum(prior.bound(n)),))[0] if n.startswith("log_") else 0.0
+                  for n in names])
+    lo, hi = prior.box(names)
+    for _ in range(passes):
+        pred = fwd.predict(x)
+        for c in fwd.levels:
+            m = rows & (d.fmlp == c) & np.isfinite(pred)
+            if not m.any() or not np.sum(pred[m] ** 2) > 0:
+                continue
+            ratio = float(np.sum(d.value[m] * pred[m]) / np.sum(pred[m] ** 2))
+            if not ratio > 0:
+                continue
+            if c == fwd.levels[0]:
+                x[names.index("log_G")] += math.log(ratio)
+                x[names.index("log_mu")] += math.log(ratio)
+            else:
+                x[names.index(level_name(c))] += math.log(ratio)
+        x = np.clip(x, lo, hi)
+    return x
+
+
 def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
-             profile: bool = True, discretisation: str | None = None) -> dict:
+             profile: bool = True, discretisation: str | None = None, indent_steps: int = 300) -> dict:
     """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
     also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
     ``profile``; about 8 conditional fits). ``discretisation``: a finer resolution than
@@ -673,14 +790,17 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     and their difference δ from the fitting resolution's is added to every row's
     variance (σ² + δ²) before the base model is refitted and tested: the oracle's own
     discretisation error, which otherwise reads as misfit or biases the fit (report
-    ``discretisation``)."""
+    ``discretisation``). ``indent_steps``: time steps per indentation stroke. Indentation
+    rows with a fitted G (``G=None``) start from :func:`_start` unless ``x0`` is given."""
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
     if not (data.role == "fit").any():
         raise DataError(f"{data.path or 'data'}: no rows with role 'fit'")
     fwd = Forward(data, (), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
-                  shear_rate_ref=shear_rate_ref)
+                  indent_steps=indent_steps, shear_rate_ref=shear_rate_ref)
     say("fitting the base model")
+    if x0 is None:
+        x0 = _start(fwd, prior)
     base = fit(fwd, prior, x0=x0)
     disc = None
     if discretisation is not None and discretisation != resolution:
@@ -804,6 +924,17 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         best["profile"] = pr
         best["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
+    # the final ranking: the refits that explain the data first, in the order of the
+    # comparison that chose among them (at the finer resolution when they were carried
+    # there: the coarse trace can rank a rival first, as a film before a viscous nucleus),
+    # then the other candidates by the χ² their best trace removes
+    by_effect = {r["effect"]: r for r in report["refits"]}
+    explaining = sorted((s for s in scores if by_effect.get(s["effect"], {}).get("explains")),
+                        key=lambda s: key(by_effect[s["effect"]]))
+    for s in scores:
+        s["ranked_by"] = ("refit at resolution " + (disc["resolution"] if fine_of else resolution)
+                          if s in explaining else "trace (score, scan, refit Δχ²)")
+    report["candidates"] = explaining + [s for s in scores if s not in explaining]
     for fe, _ in fits.values():
         fwd.n_fe += fe.n_fe
     if best is None:
@@ -896,6 +1027,53 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
                         a["source"], [note])
 
 
+# Table 1 of Bathe et al. 2002: the fMLP levels (M) with the paper's G (Pa) and μ (Pa·s),
+# λ = μ/G = 1/6 s at every level
+TABLE1_LEVELS = ((0.0, 185.0, 30.8), (1e-9, 625.0, 104.0), (1e-6, 1350.0, 225.0))
+
+
+def synthetic_indentation(levels=TABLE1_LEVELS, gamma: float = 31e-6, effects: Effects | None = None,
+                          n_per_stroke: int = 8, sigma_rel: float = 0.02, heldout_every: int = 0, seed: int = 0,
+                          resolution: str = "default", steps_per_stroke: int = 300, R_cell: float = 4e-6,
+                          label: str = "") -> Measurements:
+    """Indentation force curves (Worthen 1989 protocol) of cells at the fMLP ``levels``
+    ((c in M, G in Pa, μ in Pa·s) each), from the oracle with the given effects at each
+    level's c: the force at ``n_per_stroke`` times on the loading stroke (10–100 % of it)
+    and as many on the unloading one (10–80 %: the indenter leaves the cell near the
+    end), with Gaussian noise of ``sigma_rel`` × that level's peak force. Every
+    ``heldout_every``-th row (0: none) gets role heldout. Labelled synthetic."""
+    rng = np.random.default_rng(seed)
+    rows = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source", "fmlp")}
+    base = effects or Effects()
+    for c, G, mu in levels:
+        r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell), resolution=resolution,
+                       steps_per_stroke=steps_per_stroke, effects=replace(base, fmlp_M=float(c)))
+        if r.status != "ok":
+            raise ValueError(f"synthetic indentation at {c:g} M fMLP failed ({r.reason})")
+        t_turn = r.protocol.t_turn
+        ts = np.concatenate([np.linspace(0.1, 1.0, n_per_stroke), 1.0 + np.linspace(0.1, 0.8, n_per_stroke)]) * t_turn
+        sd = sigma_rel * float(np.max(r.force)) * 1e9
+        F = np.interp(ts, r.t, r.force) * 1e9 + sd * rng.standard_normal(len(ts))
+        for t, v in zip(ts, F):
+            i = len(rows["kind"])
+            rows["kind"].append("force")
+            rows["dP"].append(float("nan"))
+            rows["R_p"].append(float("nan"))
+            rows["R_cell"].append(R_cell)
+            rows["t"].append(float(t))
+            rows["value"].append(float(v))
+            rows["sigma"].append(sd)
+            rows["role"].append("heldout" if heldout_every and i % heldout_every == heldout_every - 1 else "fit")
+            rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
+            rows["fmlp"].append(float(c))
+    a = {k: np.array(v) if k != "source" else v for k, v in rows.items()}
+    note = (f"SYNTHETIC: oracle indentation (Worthen 1989 protocol) at (fMLP M, G Pa, mu Pa s) = {list(levels)}, "
+            f"gamma={gamma:g} N/m, effects={base.as_dict()}, resolution {resolution}, {steps_per_stroke} steps per "
+            f"stroke, noise sd {sigma_rel:g} of each level's peak force, seed {seed}")
+    return Measurements(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
+                        a["source"], [note], "", a["fmlp"])
+
+
 # --------------------------------------------------------------------------- report
 def plot_residuals(report: dict, data: Measurements, path) -> None:
     """Standardised residuals (prediction − measurement)/σ of every row, before and after
@@ -925,7 +1103,8 @@ def plot_residuals(report: dict, data: Measurements, path) -> None:
         ax.set_yscale("symlog", linthresh=2)
     ax.set_ylim(-1.3 * max(top, 3), 1.3 * max(top, 3))
     if len(data) <= 12:
-        ax.set_xticks(x, [f"{k} {p:g} Pa" if k != "stiffness" else k for k, p in zip(data.kind, data.dP)],
+        ax.set_xticks(x, [f"{k} {p:g} Pa" if k not in INDENT_KINDS else f"{k} {c:g} M" for k, p, c in
+                          zip(data.kind, data.dP, data.fmlp)],
                       rotation=30, fontsize=7)
     ax.set_xlabel("measurement (row of the data file)")
     ax.set_ylabel("(prediction − data)/σ\n(μ_app, stiffness: log ratio / rel. σ)", fontsize=8)
@@ -961,13 +1140,16 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
         h = r["errors_heldout"] or {}
         lines.append(f"| {name} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['errors_fit']['rms_std']:.3g} | "
                      f"{h.get('rms_std', float('nan')):.3g} | {h.get('rms_rel', float('nan')):.3g} |")
-    lines += ["", "Candidates, in the order the loop ranks them (score test at the null, projected off the base "
-              "parameters; scan of the size; the refit's Δχ² where refitted):", "",
-              "| effect | score S | p | share of χ² | scan: Δχ² at best size (size) | refit Δχ² |", "|---|---|---|---|---|---|"]
+    lines += ["", "Candidates, in the order the loop ranks them (the refits that explain the data first, in the "
+              "order of the comparison that chose among them; then the others by their trace: score test at the null, "
+              "projected off the base parameters; scan of the size; the refit's Δχ² where refitted):", "",
+              "| effect | score S | p | share of χ² | scan: Δχ² at best size (size) | refit Δχ² | ranked by |",
+              "|---|---|---|---|---|---|---|"]
     for c in report["candidates"]:
         sc = f"{c['scan_delta_chi2']:.3g} ({c['scan_best']:.3g})" if "scan_delta_chi2" in c else "—"
         rf = f"{c['refit_delta_chi2']:.3g}" if "refit_delta_chi2" in c else "—"
-        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} | {rf} |")
+        lines.append(f"| {c['label']} | {c['score']:.3g} | {c['p_value']:.2g} | {c['share']:.2f} | {sc} | {rf} | "
+                     f"{c.get('ranked_by', 'score')} |")
     if report["refits"]:
         lines += ["", "| refit with | χ²/dof | p | ΔAIC ± se | log Bayes factor (Laplace) | parameter [95 % Laplace] "
                   "| [95 % profile] | explains |", "|---|---|---|---|---|---|---|---|"]

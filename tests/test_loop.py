@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from inference.data import DataError
-from inference.loop import (LIBRARY, SYNTHETIC_SIZES, candidate, read_measurements, run_loop,
-                            synthetic_aspiration)
+from inference.loop import (LEVEL_EFFECTS, LIBRARY, SYNTHETIC_SIZES, TABLE1_LEVELS, candidate, read_measurements,
+                            run_loop, synthetic_aspiration, synthetic_indentation)
 from oracle.effects import Effects
 from oracle.materials import ShearThinning
 
@@ -29,7 +29,9 @@ def _effects(name, value):
 
 def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
-    name = str(rng.choice([c.name for c in LIBRARY]))
+    # (the effects that act across fMLP levels need indentation data at several levels:
+    # test_the_loop_finds_a_relaxation_time_rising_with_fmlp)
+    name = str(rng.choice([c.name for c in LIBRARY if c.name not in LEVEL_EFFECTS]))
     truth = SIZES[name]
     seed = int(rng.integers(1 << 30))
     case = f"{name} = {truth}, noise seed {seed}"  # in every message: a failure can be rerun
@@ -219,3 +221,45 @@ def test_synthetic_aspiration_with_two_pipettes():
     assert "R_p=2/1.5 um" in d.notes[0]
     # the narrower pipette takes longer to draw the cell in at the same pressure
     assert d.t[d.R_p == 1.5e-6].max() > d.t[d.R_p == 2e-6].max()
+
+
+# the fMLP-level case, small: two levels, 4 samples per stroke, 40 steps per stroke
+INDENT_STEPS = 40
+
+
+def test_the_loop_traces_a_relaxation_time_rising_with_fmlp():
+    """Force curves of cells at 0 and 1e-6 M fMLP whose relaxation time rises with the
+    level (λ ∝ (1 + c/1 nM)^β, β = 0.15: 2.8× at 1e-6 M), the moduli fitted per level: the
+    paper's shared λ misfits and the trace names the effect first, well ahead of
+    shear-thinning (the other candidate that reshapes an indentation curve). The trace
+    only: a refit with FE at this size takes ~10 min on the CI machine (measured), so the
+    refit, its χ² and the recovery of β are measured by validation/loop_synthetic.py on
+    three levels with the whole library."""
+    truth = SIZES["lambda_fmlp"]
+    data = synthetic_indentation(levels=(TABLE1_LEVELS[0], TABLE1_LEVELS[2]), effects=_effects("lambda_fmlp", truth),
+                                 resolution="coarse", steps_per_stroke=INDENT_STEPS, n_per_stroke=4, heldout_every=4,
+                                 seed=3)
+    assert set(data.fmlp) == {0.0, 1e-6} and (data.role == "heldout").any()
+    lib = tuple(c for c in LIBRARY if c.name in ("lambda_fmlp", "shear_b"))
+    rep = run_loop(data, G=None, library=lib, indent_steps=INDENT_STEPS, max_refits=0, profile=False)
+    assert "G_1e-06M" in rep["base"]["params"]
+    assert rep["misfit"]["flagged"] and rep["base"]["chi2_dof"] > 3.0, rep["base"]["chi2_dof"]
+    first, second = rep["candidates"]
+    assert first["effect"] == "lambda_fmlp" and first["score"] > 10.0, first
+    assert first["explained"] > 3.0 * max(second["explained"], 1.0), (first, second)
+
+
+def test_force_rows_and_fmlp_levels_round_trip_through_a_file(tmp_path):
+    d = synthetic_indentation(levels=(TABLE1_LEVELS[0], TABLE1_LEVELS[1]), resolution="coarse", steps_per_stroke=30,
+                              n_per_stroke=3, seed=1)
+    path = tmp_path / "curves.csv"
+    d.write(path)
+    back = read_measurements(path)
+    assert list(back.kind) == ["force"] * 12 and np.allclose(back.fmlp, d.fmlp)
+    assert np.allclose(back.value, d.value, rtol=1e-5) and np.allclose(back.t, d.t, rtol=1e-5)
+    assert not back.log_scale.any()  # forces are compared absolutely (they go to zero)
+    # a file without the column is at 0 M
+    text = path.read_text().replace(",fmlp_M", "").splitlines()
+    path.write_text("\n".join(ln.rsplit(",", 1)[0] if ln and not ln.startswith(("#", "kind")) else ln
+                                for ln in text) + "\n")
+    assert np.all(read_measurements(path).fmlp == 0.0)
