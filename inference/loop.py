@@ -61,7 +61,7 @@ INDENT_KINDS = ("stiffness", "force")  # rows made by an indentation
 @dataclass
 class Measurements:
     """Rows of a loop data file (CSV, ``#`` comment lines are notes). Columns: ``kind``
-    (Lp | mu_app | stiffness), ``dP_Pa``, ``R_p_um``, ``R_cell_um``, ``t_s`` (Lp only),
+    (Lp | mu_app | stiffness | force), ``dP_Pa``, ``R_p_um``, ``R_cell_um``, ``t_s`` (Lp and force),
     ``value``, ``sigma`` (standard error, same unit as value; for mu_app and stiffness rows
     it is read as a relative error σ/value on log value), ``role`` (fit | heldout),
     ``source``, and optionally ``fmlp_M`` (the cells' fMLP concentration, M; 0 when the

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
 import numpy as np
@@ -96,24 +96,10 @@ class Resolution:
         return presets[name]
 
     def refined(self, h_factor: float = 1.0, dt_factor: float = 1.0) -> "Resolution":
-        return Resolution(
-            name=f"{self.name}*h{h_factor:g}*dt{dt_factor:g}",
-            h=self.h * h_factor,
-            curvature_resolution=self.curvature_resolution * h_factor,
-            contact_factor=self.contact_factor,
-            contact_band=self.contact_band,
-            h_min_factor=self.h_min_factor,
-            cfl=self.cfl * dt_factor,
-            intorder=self.intorder,
-            drag=self.drag,
-            grading=self.grading,
-            interior_factor=self.interior_factor,
-            min_quality=self.min_quality,
-            spline_mids=self.spline_mids,
-            spline_tol=self.spline_tol,
-            convect=self.convect,
-            mesh_motion=self.mesh_motion,
-        )
+        """Every length (h and the curvature bound) times ``h_factor``, the step bound times
+        ``dt_factor``; every other setting as it is."""
+        return replace(self, name=f"{self.name}*h{h_factor:g}*dt{dt_factor:g}", h=self.h * h_factor,
+                       curvature_resolution=self.curvature_resolution * h_factor, cfl=self.cfl * dt_factor)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
