@@ -782,7 +782,8 @@ def _start(fwd: Forward, prior: Prior, passes: int = 2) -> np.ndarray | None:
 def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None = None,
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
-             profile: bool = True, discretisation: str | None = None, indent_steps: int = 300) -> dict:
+             profile: bool = True, discretisation: str | None = None, indent_steps: int = 300,
+             max_iter: int = 20) -> dict:
     """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
     also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
     ``profile``; about 8 conditional fits). ``discretisation``: a finer resolution than
@@ -790,7 +791,8 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     and their difference δ from the fitting resolution's is added to every row's
     variance (σ² + δ²) before the base model is refitted and tested: the oracle's own
     discretisation error, which otherwise reads as misfit or biases the fit (report
-    ``discretisation``). ``indent_steps``: time steps per indentation stroke. Indentation
+    ``discretisation``). ``indent_steps``: time steps per indentation stroke; ``max_iter``:
+    the evaluation budget of the base fit and of each refit (:func:`fit`). Indentation
     rows with a fitted G (``G=None``) start from :func:`_start` unless ``x0`` is given."""
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
@@ -801,7 +803,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     say("fitting the base model")
     if x0 is None:
         x0 = _start(fwd, prior)
-    base = fit(fwd, prior, x0=x0)
+    base = fit(fwd, prior, x0=x0, max_iter=max_iter)
     disc = None
     if discretisation is not None and discretisation != resolution:
         say(f"the oracle's discretisation error: the base fit at resolution {discretisation}")
@@ -823,7 +825,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         fwd = replace(fwd, data=data)
         say(f"discretisation error δ/σ: rms {disc['rms_delta_over_sigma']:.3g}, max {disc['max_delta_over_sigma']:.3g};"
             " refitting the base model with σ² + δ²")
-        base = fit(fwd, prior, x0=base.x)
+        base = fit(fwd, prior, x0=base.x, max_iter=max_iter)
     report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None, partial=None,
                   discretisation=disc)
     say(f"base χ²/dof = {base.chi2 / base.dof:.3g} (p = {base.p_value:.3g}); tracing {len(library)} candidates")
@@ -858,10 +860,10 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         fe = fwd.with_effects((cand.name,))
         # start where the scan found the effect's best size (its step if the scan found none)
         start = starts[cand.name] if s["scan_best"] > 0 else np.concatenate([base.x, [min(4 * cand.step, cand.upper)]])
-        f = fit(fe, prior, x0=start)
+        f = fit(fe, prior, x0=start, max_iter=max_iter)
         if f.chi2 + f.prior_chi2 > base.chi2 + base.prior_chi2:
             # a local minimum worse than the null: restart from the base fit itself
-            f0 = fit(fe, prior, x0=np.concatenate([base.x, [0.0]]))
+            f0 = fit(fe, prior, x0=np.concatenate([base.x, [0.0]]), max_iter=max_iter)
             f = f0 if f0.chi2 + f0.prior_chi2 < f.chi2 + f.prior_chi2 else f
         summ = _refit_summary(fe, f, base, cand, alpha)
         report["refits"].append(summ)
@@ -909,7 +911,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             # move to the better point, refit everything from there and profile again
             if not pr["better_fit"]:
                 break
-            g = fit(fe, prior, x0=np.asarray(pr["best_x"]))
+            g = fit(fe, prior, x0=np.asarray(pr["best_x"]), max_iter=max_iter)
             if g.chi2 + g.prior_chi2 >= f.chi2 + f.prior_chi2 - 1e-9:
                 break
             say(f"the profile found a better fit (χ² {g.chi2 + g.prior_chi2:.4g} < {f.chi2 + f.prior_chi2:.4g}): "

@@ -241,7 +241,9 @@ def test_the_loop_traces_a_relaxation_time_rising_with_fmlp():
                                  seed=3)
     assert set(data.fmlp) == {0.0, 1e-6} and (data.role == "heldout").any()
     lib = tuple(c for c in LIBRARY if c.name in ("lambda_fmlp", "shear_b"))
-    rep = run_loop(data, G=None, library=lib, indent_steps=INDENT_STEPS, max_refits=0, profile=False)
+    # a base fit of at most 8 evaluations (its start, each level's modulus scaled to its
+    # rows, is close): 268 s alone with the default 20, too much for CI
+    rep = run_loop(data, G=None, library=lib, indent_steps=INDENT_STEPS, max_refits=0, profile=False, max_iter=8)
     assert "G_1e-06M" in rep["base"]["params"]
     assert rep["misfit"]["flagged"] and rep["base"]["chi2_dof"] > 3.0, rep["base"]["chi2_dof"]
     first, second = rep["candidates"]
