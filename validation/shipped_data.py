@@ -94,8 +94,8 @@ def run(name: str, workers: int, limit: int | None) -> None:
         prov = st.provenance
         chunks = prov.get("chunks", [])
         chunks.append(dict(date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                           commit=commit, oracle_tree=tree, oracle_version=__version__, environment=environment(), run=summary.run,
-                           by_status=summary.by_status, wall_s=round(summary.wall_s, 1)))
+                           commit=commit, oracle_tree=tree, oracle_version=__version__, environment=environment(),
+                           run=summary.run, by_status=summary.by_status, wall_s=round(summary.wall_s, 1)))
         st.set_provenance(dict(
             data_set=name, experiment=experiment, design=description, design_points=len(points),
             resolution=RESOLUTION, oracle_version=__version__, commit=commit, oracle_tree=tree,
