@@ -230,25 +230,24 @@ INDENT_STEPS = 40
 def test_the_loop_traces_a_relaxation_time_rising_with_fmlp():
     """Force curves of cells at 0 and 1e-6 M fMLP whose relaxation time rises with the
     level (λ ∝ (1 + c/1 nM)^β, β = 0.15: 2.8× at 1e-6 M), the moduli fitted per level: the
-    paper's shared λ misfits and the trace names the effect first, well ahead of
-    shear-thinning (the other candidate that reshapes an indentation curve). The trace
-    only: a refit with FE at this size takes ~10 min on the CI machine (measured), so the
-    refit, its χ² and the recovery of β are measured by validation/loop_synthetic.py on
-    three levels with the whole library."""
+    paper's shared λ misfits and the score test of the λ candidate finds it. The trace only,
+    with the λ candidate alone and a base fit of at most 5 evaluations (its start, each
+    level's modulus scaled to its rows, is close): with the default budget and
+    shear-thinning beside it this took 268 s alone, and a refit at this size ~10 min, too
+    much for CI. The refit, its χ², the recovery of β and the ranking among the whole
+    library are measured by validation/loop_synthetic.py on three levels."""
     truth = SIZES["lambda_fmlp"]
     data = synthetic_indentation(levels=(TABLE1_LEVELS[0], TABLE1_LEVELS[2]), effects=_effects("lambda_fmlp", truth),
                                  resolution="coarse", steps_per_stroke=INDENT_STEPS, n_per_stroke=4, heldout_every=4,
                                  seed=3)
     assert set(data.fmlp) == {0.0, 1e-6} and (data.role == "heldout").any()
-    lib = tuple(c for c in LIBRARY if c.name in ("lambda_fmlp", "shear_b"))
-    # a base fit of at most 8 evaluations (its start, each level's modulus scaled to its
-    # rows, is close): 268 s alone with the default 20, too much for CI
-    rep = run_loop(data, G=None, library=lib, indent_steps=INDENT_STEPS, max_refits=0, profile=False, max_iter=8)
+    lib = (candidate("lambda_fmlp"),)
+    rep = run_loop(data, G=None, library=lib, indent_steps=INDENT_STEPS, max_refits=0, profile=False, max_iter=5)
     assert "G_1e-06M" in rep["base"]["params"]
     assert rep["misfit"]["flagged"] and rep["base"]["chi2_dof"] > 3.0, rep["base"]["chi2_dof"]
-    first, second = rep["candidates"]
-    assert first["effect"] == "lambda_fmlp" and first["score"] > 10.0, first
-    assert first["explained"] > 3.0 * max(second["explained"], 1.0), (first, second)
+    (only,) = rep["candidates"]
+    assert only["effect"] == "lambda_fmlp" and only["score"] > 10.0 and only["p_value"] < 1e-3, only
+    assert only["share"] > 0.3, only  # it can explain a good part of the base model's χ²
 
 
 def test_force_rows_and_fmlp_levels_round_trip_through_a_file(tmp_path):
