@@ -85,6 +85,14 @@ class Measurements:
         if self.fmlp is None:
             self.fmlp = np.zeros(len(self.value))
 
+    @classmethod
+    def from_rows(cls, rows: dict, notes=(), path: str = "") -> "Measurements":
+        """From lists per column (the field names; ``source`` a list of text, ``fmlp``
+        optional)."""
+        a = {k: np.array(v) if k != "source" else list(v) for k, v in rows.items()}
+        return cls(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
+                   a["source"], list(notes), path, a.get("fmlp"))
+
     def __len__(self):
         return len(self.value)
 
@@ -149,9 +157,7 @@ def read_measurements(path) -> Measurements:
         out["source"].append((row.get("source") or "").strip())
         if asp and out["R_p"][-1] >= out["R_cell"][-1]:
             raise DataError(f"{path}: row {i}: the pipette (R_p) must be narrower than the cell (R_cell)")
-    arr = {k: np.array(v) if k != "source" else v for k, v in out.items()}
-    return Measurements(arr["kind"], arr["dP"], arr["R_p"], arr["R_cell"], arr["t"], arr["value"], arr["sigma"],
-                        arr["role"], arr["source"], notes, str(path), arr["fmlp"])
+    return Measurements.from_rows(out, notes, str(path))
 
 
 # --------------------------------------------------------------------------- candidates
@@ -368,6 +374,12 @@ class Prior:
             return self.bounds["log_G"]
         return self.bounds[name]
 
+    def centre(self, names) -> np.ndarray:
+        """A default start: each log parameter's Gaussian mean, else the middle of its
+        bounds; effects at their null value 0."""
+        return np.array([self.gaussian.get(n, (0.5 * sum(self.bound(n)),))[0] if n.startswith("log_") else 0.0
+                         for n in names])
+
     def box(self, names) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of the parameters ``names``, as arrays."""
         return (np.array([self.bound(n)[0] for n in names]), np.array([self.bound(n)[1] for n in names]))
@@ -465,8 +477,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         raise ValueError(f"cannot fix {sorted(unknown)}: not parameters of this model ({names})")
     lo, hi = prior.box(names)
     if x0 is None:
-        x0 = np.array([prior.gaussian.get(n, (0.5 * sum(prior.bound(n)),))[0] if n.startswith("log_") else 0.0
-                       for n in names])
+        x0 = prior.centre(names)
     x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
     free = np.array([n not in fixed for n in names])
     x_fix = x0.copy()
@@ -758,8 +769,7 @@ def _start(fwd: Forward, prior: Prior, passes: int = 2) -> np.ndarray | None:
     if fwd.G is not None or not rows.any():
         return None
     names = fwd.names
-    x = np.array([prior.gaussian.get(n, (0.5 * sum(prior.bound(n)),))[0] if n.startswith("log_") else 0.0
-                  for n in names])
+    x = prior.centre(names)
     lo, hi = prior.box(names)
     for _ in range(passes):
         pred = fwd.predict(x)
@@ -933,10 +943,11 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     by_effect = {r["effect"]: r for r in report["refits"]}
     explaining = sorted((s for s in scores if by_effect.get(s["effect"], {}).get("explains")),
                         key=lambda s: key(by_effect[s["effect"]]))
+    named = {s["effect"] for s in explaining}
     for s in scores:
         s["ranked_by"] = ("refit at resolution " + (disc["resolution"] if fine_of else resolution)
-                          if s in explaining else "trace (score, scan, refit Δχ²)")
-    report["candidates"] = explaining + [s for s in scores if s not in explaining]
+                          if s["effect"] in named else "trace (score, scan, refit Δχ²)")
+    report["candidates"] = explaining + [s for s in scores if s["effect"] not in named]
     for fe, _ in fits.values():
         fwd.n_fe += fe.n_fe
     if best is None:
@@ -1021,12 +1032,10 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
             rows["sigma"].append(sigma_um)
             rows["role"].append("heldout" if dP in heldout else "fit")
             rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
-    a = {k: np.array(v) if k != "source" else v for k, v in rows.items()}
     note = (f"SYNTHETIC: oracle aspiration at mu={mu:g} Pa s, gamma={gamma:g} N/m, "
             f"R_p={'/'.join(f'{r * 1e6:g}' for r in radii)} um, effects="
             f"{(effects or Effects()).as_dict()}, resolution {resolution}, noise sd {sigma_um} um, seed {seed}")
-    return Measurements(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
-                        a["source"], [note])
+    return Measurements.from_rows(rows, [note])
 
 
 # Table 1 of Bathe et al. 2002: the fMLP levels (M) with the paper's G (Pa) and μ (Pa·s),
@@ -1068,12 +1077,10 @@ def synthetic_indentation(levels=TABLE1_LEVELS, gamma: float = 31e-6, effects: E
             rows["role"].append("heldout" if heldout_every and i % heldout_every == heldout_every - 1 else "fit")
             rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
             rows["fmlp"].append(float(c))
-    a = {k: np.array(v) if k != "source" else v for k, v in rows.items()}
     note = (f"SYNTHETIC: oracle indentation (Worthen 1989 protocol) at (fMLP M, G Pa, mu Pa s) = {list(levels)}, "
             f"gamma={gamma:g} N/m, effects={base.as_dict()}, resolution {resolution}, {steps_per_stroke} steps per "
             f"stroke, noise sd {sigma_rel:g} of each level's peak force, seed {seed}")
-    return Measurements(a["kind"], a["dP"], a["R_p"], a["R_cell"], a["t"], a["value"], a["sigma"], a["role"],
-                        a["source"], [note], "", a["fmlp"])
+    return Measurements.from_rows(rows, [note])
 
 
 # --------------------------------------------------------------------------- report

@@ -30,7 +30,7 @@ def _effects(name, value):
 def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
     # (the effects that act across fMLP levels need indentation data at several levels:
-    # test_the_loop_finds_a_relaxation_time_rising_with_fmlp)
+    # test_the_loop_traces_a_relaxation_time_rising_with_fmlp)
     name = str(rng.choice([c.name for c in LIBRARY if c.name not in LEVEL_EFFECTS]))
     truth = SIZES[name]
     seed = int(rng.integers(1 << 30))
