@@ -252,6 +252,10 @@ class Forward:
     shear_rate_ref: float = 1.0  # 1/s: the rate at which a shear-thinning μ is the cell's μ
     n_fe: int = 0
     _cache: dict = field(default_factory=dict)
+    # a finer resolution's correction of the predictions (with_correction): row key ->
+    # (ratio, for log-scale rows, or difference)
+    correction: dict = field(default_factory=dict)
+    corrected_to: str | None = None
 
     @property
     def levels(self) -> list[float]:
@@ -272,7 +276,36 @@ class Forward:
     def at_resolution(self, resolution: str) -> "Forward":
         """The same forward model at another FE resolution (aspiration and indentation),
         with its own cache (its runs are other runs) and its FE count from 0."""
-        return replace(self, resolution=resolution, indent_resolution=resolution, n_fe=0, _cache={})
+        return replace(self, resolution=resolution, indent_resolution=resolution, n_fe=0, _cache={}, correction={},
+                       corrected_to=None)
+
+    @staticmethod
+    def _row_key(d: "Measurements", i: int) -> tuple:
+        def num(v):
+            v = float(v)
+            return None if v != v else round(v, 12)
+
+        return (str(d.kind[i]), num(d.dP[i]), num(d.R_p[i]), num(d.R_cell[i]), num(d.fmlp[i]), num(d.t[i]))
+
+    def with_correction(self, x, resolution: str) -> "Forward":
+        """This forward model corrected towards a finer ``resolution``: every prediction
+        times (log-scale rows) or plus (the others) the finer resolution's departure from
+        this one at the parameters ``x``, f_fine(x) / f(x) or f_fine(x) − f(x). That is the
+        first-order (constant-offset) multi-fidelity model f(θ) + [f_fine − f](x): exact at x,
+        and it carries the fine model's level, which a fit at the coarse resolution misses,
+        while the cheap model's runs (and cache) give the shape in θ. Shares the FE cache;
+        the finer runs are counted in the returned model's ``n_fe``."""
+        d = self.data
+        fine = self.at_resolution(resolution)
+        hi, lo = fine.predict(x), self.predict(x)
+        if not (np.all(np.isfinite(hi)) and np.all(np.isfinite(lo))):
+            raise ValueError(f"the correction to resolution {resolution} failed on "
+                             f"{int(np.sum(~(np.isfinite(hi) & np.isfinite(lo))))} rows")
+        lg = d.log_scale
+        corr = {}
+        for i in range(len(d)):
+            corr[self._row_key(d, i)] = float(hi[i] / lo[i]) if lg[i] else float(hi[i] - lo[i])
+        return replace(self, correction=corr, corrected_to=resolution, n_fe=fine.n_fe)
 
     def unpack(self, x):
         p = dict(zip(self.names, x))
@@ -338,7 +371,19 @@ class Forward:
         return self._cache[key]
 
     def predict(self, x, data: Measurements | None = None) -> np.ndarray:
+        """Predictions of the rows of ``data`` (default: all), with the correction if any."""
         d = self.data if data is None else data
+        out = self._predict(x, d)
+        if self.correction:
+            lg = d.log_scale
+            for i in range(len(d)):
+                c = self.correction.get(self._row_key(d, i))
+                if c is None:
+                    raise ValueError(f"row {i} ({d.kind[i]}) has no correction to resolution {self.corrected_to}")
+                out[i] = out[i] * c if lg[i] else out[i] + c
+        return out
+
+    def _predict(self, x, d: Measurements) -> np.ndarray:
         p, mu, gamma, G = self.unpack(x)
         out = np.empty(len(d))
         for i in range(len(d)):
@@ -716,8 +761,9 @@ def _errors(fwd, x, d, pred=None) -> dict:
 
 
 def _fit_summary(fwd: Forward, f: Fit) -> dict:
-    out = dict(chi2=f.chi2, n=f.n, k=f.k, dof=f.dof, chi2_dof=f.chi2 / f.dof, p_value=f.p_value,
-               log_evidence=f.log_evidence, converged=f.success, params={})
+    out = dict(chi2=f.chi2, prior_chi2=f.prior_chi2, n=f.n, k=f.k, dof=f.dof, chi2_dof=f.chi2 / f.dof,
+               p_value=f.p_value, log_evidence=f.log_evidence, converged=f.success, params={},
+               x={n: float(v) for n, v in zip(f.names, f.x)})
     for n in f.names:
         m, lo, hi, sd = f.interval(n)
         if n.startswith("log_"):
@@ -730,6 +776,15 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
     out["errors_heldout"] = _errors(fwd, f.x, d.subset(d.role == "heldout"), f.pred[d.role == "heldout"]) \
         if (d.role == "heldout").any() else None
     return out
+
+
+def _corrected_summary(fe: Forward, f: Fit, base: Fit, refit: dict, alpha: float, moved_by_profile: bool = False) -> dict:
+    """The report entry of the chosen refit corrected to a finer resolution
+    (:meth:`Forward.with_correction`), with the uncorrected refit's estimate beside it."""
+    summ = _refit_summary(fe, f, base, candidate(refit["effect"]), alpha, moved_by_profile)
+    summ.update(corrected_to=fe.corrected_to,
+                uncorrected=dict(chi2_dof=refit["chi2_dof"], params=refit["params"][refit["effect"]]))
+    return summ
 
 
 def _at_resolution(fe: Forward, f: Fit, prior: Prior, resolution: str) -> dict:
@@ -910,10 +965,26 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             s["refit_delta_chi2"] = float(base_total - g.chi2 - g.prior_chi2)
             s["explained"] = max(s["explained"], s["refit_delta_chi2"])
     scores.sort(key=lambda s: -s["explained"])
+    after, chosen, corrected = best, None, None
+    if best is not None:
+        chosen = fits[best["effect"]]
+    if best is not None and disc is not None:
+        # the chosen refit corrected to the discretisation resolution (Forward.with_correction):
+        # its predictions carry the finer runs' level, found at the refit, and it is refitted
+        # with them, so its parameters are the finer model's to first order. δ inflates the
+        # variance for an error of unknown sign; the correction removes the part that is
+        # known at the chosen refit (a coarse film drags more than a default one: the
+        # coarse refit's film was 7.31 [6.19, 9.09] for 10)
+        fe, f = chosen
+        say(f"{best['effect']}: corrected to resolution {disc['resolution']} at its refit, and refitted")
+        corrected = fe.with_correction(f.x, disc["resolution"])
+        g = fit(corrected, prior, x0=f.x, max_iter=max_iter)
+        chosen = (corrected, g)
+        after = _corrected_summary(corrected, g, base, best, alpha)
     if best is not None and profile:
         # the chosen effect's interval from its profile likelihood (the Laplace one is too
         # narrow along curved ridges, docs/loop.md)
-        fe, f = fits[best["effect"]]
+        fe, f = chosen
         say(f"profile likelihood of {best['effect']}")
         pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
         for _ in range(2):
@@ -927,15 +998,21 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             say(f"the profile found a better fit (χ² {g.chi2 + g.prior_chi2:.4g} < {f.chi2 + f.prior_chi2:.4g}): "
                 "refitting from it")
             f = g
-            fits[best["effect"]] = (fe, f)  # the rivals are compared with the moved refit
-            i = report["refits"].index(best)
-            best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
-            if best["effect"] in fine_of:
-                carry(best)
-            report["refits"][i] = best
+            chosen = (fe, f)
+            if corrected is not None:
+                after = _corrected_summary(fe, f, base, best, alpha, moved_by_profile=True)
+            else:
+                fits[best["effect"]] = (fe, f)  # the rivals are compared with the moved refit
+                i = report["refits"].index(best)
+                best = _refit_summary(fe, f, base, candidate(best["effect"]), alpha, moved_by_profile=True)
+                if best["effect"] in fine_of:
+                    carry(best)
+                report["refits"][i] = after = best
             pr = profile_interval(fe, prior, f, best["effect"], extra_levels=(0.999,))
-        best["profile"] = pr
-        best["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
+        after["profile"] = pr
+        after["params"][best["effect"]].update(lo95_profile=max(pr["lo"], 0.0), hi95_profile=pr["hi"])
+    if corrected is not None:
+        fwd.n_fe += corrected.n_fe
     # the final ranking: the refits that explain the data first, in the order of the
     # comparison that chose among them (at the finer resolution when they were carried
     # there: the coarse trace can rank a rival first, as a film before a viscous nucleus),
@@ -967,7 +1044,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     else:
         report["chosen"] = best["effect"]
         report["verdict"] = f"misfit explained by {best['label']}"
-        report["after"] = best
+        report["after"] = after
         # other refits that also remove the misfit: is the chosen one clearly better?
         # ΔAIC of each against the chosen with the se of the pointwise χ² differences
         fb = fits[best["effect"]][1]

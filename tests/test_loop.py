@@ -8,10 +8,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from inference.data import DataError
-from inference.loop import (LEVEL_EFFECTS, LIBRARY, SYNTHETIC_SIZES, TABLE1_LEVELS, candidate, read_measurements,
-                            run_loop, synthetic_aspiration, synthetic_indentation)
+from inference.loop import (LEVEL_EFFECTS, LIBRARY, SYNTHETIC_SIZES, TABLE1_LEVELS, Forward, candidate, default_prior,
+                            fit, read_measurements, run_loop, synthetic_aspiration, synthetic_indentation)
 from oracle.effects import Effects
 from oracle.materials import ShearThinning
 
@@ -37,7 +38,7 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     case = f"{name} = {truth}, noise seed {seed}"  # in every message: a failure can be rerun
     data = synthetic_aspiration(mu=MU, effects=_effects(name, truth), resolution="coarse", heldout=(240.0,), n_times=N_T,
                                 seed=seed)
-    rep = run_loop(data, resolution="coarse")
+    rep = run_loop(data, resolution="coarse", profile=False)
     assert rep["misfit"]["flagged"], case
     if rep["chosen"] != name:
         # allowed only where the loop itself says that these data cannot tell the truth
@@ -49,19 +50,20 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     assert rep["candidates"][0]["effect"] == name, case
     after = rep["after"]
     assert after["chi2_dof"] <= 1.5, case
-    p = after["params"][name]
     assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"], case
-    # the chosen effect's interval is its profile likelihood's (the Laplace one was too
-    # narrow along the effect's ridge with γ and μ: b = 0.279 [0.260, 0.297] for 0.3); a
-    # profile that finds a better fit than the refit's moves the fit there and profiles again
-    prof = after["profile"]
-    assert prof["lo"] <= p["median"] <= prof["hi"] and not prof["better_fit"], (case, p, prof)
-    # recovered: a correct 95 % interval misses the truth in 5 % of noise draws, so a test
-    # on one random draw asserts the 99.9 % profile interval (a miss in 0.1 % of draws);
-    # the 95 % coverage over repeated draws is measured by validation/loop_synthetic.py.
+    # recovered: the truth lies inside the refit's 99.9 % profile-likelihood interval, i.e.
+    # the fit with the effect held at the truth (every other parameter refitted) is within
+    # χ²₁(0.999) = 10.83 of the refit. A correct 95 % interval misses the truth in 5 % of
+    # noise draws, so a test on one random draw asserts 99.9 % (a miss in 0.1 % of draws);
+    # the 95 % coverage over repeated draws, and the profile walk itself (run_loop's
+    # profile=True), are measured by validation/loop_synthetic.py. One conditional fit
+    # here instead of the walk's 4 to 8 keeps CI inside its budget.
     # (CI once drew b: 0.3 [0.3014, 0.3230] at 95 %, noise seed 348135102.)
-    wide = prof["levels"]["0.999"]
-    assert max(wide["lo"], 0.0) <= truth <= wide["hi"], (case, p, prof)
+    fe = Forward(data, (name,), G=math.inf, resolution="coarse")
+    x0 = [truth if n == name else v for n, v in after["x"].items()]
+    g = fit(fe, default_prior(), x0=x0, fixed={name: truth}, max_iter=12, xtol=1e-4, ftol=1e-6)
+    rise = g.chi2 + g.prior_chi2 - (after["chi2"] + after["prior_chi2"])
+    assert rise < stats.chi2.ppf(0.999, 1), (case, after["params"][name], rise)
 
 
 def test_base_model_data_give_no_misfit_and_no_effect():
@@ -82,7 +84,8 @@ class _Thickening(ShearThinning):
 def test_an_effect_outside_the_library_is_reported_as_unexplained():
     data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), n_times=N_T, seed=5, label="thickening",
                                 material=lambda mu, dP: _Thickening(1.0, math.inf, -0.3, mu / dP))
-    rep = run_loop(data, resolution="coarse")
+    # one refit (the leading candidate's) is enough to show that none explains it
+    rep = run_loop(data, resolution="coarse", max_refits=1)
     assert rep["misfit"]["flagged"]
     assert rep["chosen"] is None
     assert "no candidate" in rep["verdict"]
@@ -213,6 +216,43 @@ def test_a_refit_carried_to_the_finer_resolution_by_one_gauss_newton_step():
     # of the linear model removes it exactly
     assert a["chi2_at_refit"] > f.chi2 + 100 and a["stepped"]
     assert a["chi2"] == pytest.approx(f.chi2, rel=1e-6) and a["x"][0] == pytest.approx(f.x[0] - 0.1, abs=1e-9)
+
+
+class _DampedForward(Forward):
+    """L = log_mu + shear_b t; the "fine" resolution adds 0.1 everywhere and 25 % to the
+    effect's slope (a coarse mesh that both offsets the level and damps the effect)."""
+
+    def _predict(self, x, d):
+        fine = self.resolution == "fine"
+        return x[0] + x[2] * d.t * (1.25 if fine else 1.0) + (0.1 if fine else 0.0)
+
+
+def test_a_correction_to_the_finer_resolution_removes_its_offset_and_most_of_its_bias():
+    from inference.loop import Measurements
+
+    rng = np.random.default_rng(9)
+    t = np.linspace(0.0, 1.0, 40)
+    n = t.size
+    truth = 0.3
+    d = Measurements(np.array(["Lp"] * n), np.full(n, 100.0), np.full(n, 2e-6), np.full(n, 4e-6), t,
+                     2.1 + 1.25 * truth * t + rng.normal(0.0, 0.02, n), np.full(n, 0.02), np.array(["fit"] * n))
+    fe = _DampedForward(d, ("shear_b",))
+    prior = default_prior()
+    f = fit(fe, prior, x0=np.array([2.0, math.log(27e-6), 0.1]))
+    fc = fe.with_correction(f.x, "fine")
+    g = fit(fc, prior, x0=f.x)
+    # the corrected model equals the fine one at the refit, row by row
+    assert np.allclose(fc.predict(f.x), fe.at_resolution("fine").predict(f.x), atol=1e-12)
+    # the coarse refit reads the fine slope as a larger effect (0.375); one correction
+    # leaves a fifth of that bias (the slopes' ratio, 0.25 / 1.25) and the level's none
+    assert f.x[2] == pytest.approx(1.25 * truth, abs=0.02)
+    assert abs(g.x[2] - truth) == pytest.approx(0.2 * abs(f.x[2] - truth), abs=0.01)
+    assert g.x[0] == pytest.approx(2.0, abs=0.02)
+    # a row the correction does not cover is refused, not silently left uncorrected
+    other = Measurements(np.array(["Lp"]), np.array([100.0]), np.array([2e-6]), np.array([4e-6]), np.array([2.0]),
+                         np.array([1.0]), np.array([0.02]), np.array(["fit"]))
+    with pytest.raises(ValueError, match="no correction"):
+        fc.predict(g.x, other)
 
 
 def test_synthetic_aspiration_with_two_pipettes():

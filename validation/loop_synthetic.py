@@ -111,6 +111,10 @@ def _one(task):
         p = rep["after"]["params"][effect]
         out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
                    covered_laplace=bool(p["lo95"] <= truth <= p["hi95"]))
+        if "uncorrected" in rep["after"]:  # the refit corrected to the discretisation resolution
+            q = rep["after"]["uncorrected"]
+            out.update(corrected_to=rep["after"]["corrected_to"], estimate_uncorrected=q["params"]["median"],
+                       chi2_dof_uncorrected=q["chi2_dof"])
         if "lo95_profile" in p:  # the interval the loop reports for the chosen effect
             wide = rep["after"]["profile"]["levels"]["0.999"]
             out.update(lo95=p["lo95_profile"], hi95=p["hi95_profile"],
