@@ -52,8 +52,21 @@ def cmd_loop(args, emit, CLIError):
     order = ["coarse", "default", "fine"]
     if args.discretisation and order.index(args.discretisation) <= order.index(args.resolution):
         raise CLIError(f"--discretisation must be finer than --resolution {args.resolution}, got {args.discretisation}")
+    em = None
+    if args.indent_model == "emulator":
+        from surrogate.indent import IndentEmulator
+        from surrogate.transit_errors import SurrogateError
+
+        from .calibrate import DEFAULT_EMULATOR
+
+        try:
+            em = IndentEmulator.load(args.emulator or DEFAULT_EMULATOR)
+        except (OSError, SurrogateError) as exc:
+            raise CLIError(f"--emulator: {exc}") from None
+    elif args.emulator:
+        raise CLIError("--emulator needs --indent-model emulator")
     rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, indent_resolution=args.resolution,
-                   shear_rate_ref=args.shear_rate_ref,
+                   shear_rate_ref=args.shear_rate_ref, indent_emulator=em,
                    discretisation=args.discretisation,
                    progress=None if args.json else (lambda m: print("  " + m, flush=True)))
     files = write_report(rep, data, args.out)
@@ -80,6 +93,10 @@ def add_parsers(sub, wrap):
     pl.add_argument("--discretisation", choices=["default", "fine"],
                     help="a finer resolution: add the oracle's discretisation error at the base fit (fine minus "
                          "--resolution) to each row's variance before testing for misfit")
+    pl.add_argument("--indent-model", choices=["fe", "emulator"], default="fe",
+                    help="indentation rows from FE runs (default) or from the indentation emulator (the paper's cell "
+                         "and the fMLP-dependent relaxation time only: the other candidates are skipped)")
+    pl.add_argument("--emulator", help="with --indent-model emulator: the emulator (default data/indent_emulator.h5)")
     pl.add_argument("--json", action="store_true")
     pl.set_defaults(func=wrap(cmd_loop))
 

@@ -256,6 +256,9 @@ class Forward:
     # (ratio, for log-scale rows, or difference)
     correction: dict = field(default_factory=dict)
     corrected_to: str | None = None
+    # indentation rows from this emulator (surrogate.indent.IndentEmulator) instead of FE
+    # runs: the paper's cell, with an fMLP-dependent relaxation time through its λ
+    indent_emulator: object = None
 
     @property
     def levels(self) -> list[float]:
@@ -359,6 +362,8 @@ class Forward:
         """(stiffness nN/µm, t s, force nN) of the indentation of the cells at ``fmlp``."""
         mu, G = self.at_level(p, mu, G, fmlp)
         eff = self._eff(p, mu, R_cell, fmlp)
+        if self.indent_emulator is not None:
+            return self._indent_emulated(R_cell, eff.viscosity(mu, G), gamma, G, eff)
         key = ("ind", R_cell, round(math.log(eff.viscosity(mu, G)), 10), round(math.log(gamma), 10),
                round(math.log(G), 10), self._key_effects(eff))
         if key not in self._cache:
@@ -369,6 +374,30 @@ class Forward:
             self._cache[key] = (r.stiffness * 1e3 if ok else float("nan"), r.t if ok else np.zeros(0),
                                 r.force * 1e9 if ok else np.zeros(0))
         return self._cache[key]
+
+    def represents(self, effect: str) -> bool:
+        """Whether this forward model can run ``effect`` on its rows (the indentation
+        emulator knows the paper's cell and an fMLP-dependent λ only)."""
+        if self.indent_emulator is None or not np.isin(self.data.kind, INDENT_KINDS).any():
+            return True
+        return effect == "lambda_fmlp"
+
+    def _indent_emulated(self, R_cell, mu, gamma, G, eff):
+        """(stiffness nN/µm, t s, force nN) from the indentation emulator: the Worthen
+        protocol (IndentProtocol's defaults, on which it was trained) at λ = μ/G, with μ the
+        viscosity the cell runs with (an fMLP-dependent λ included)."""
+        other = [e for e in eff.active() if e != "lambda_fmlp"]
+        if other:
+            raise ValueError(f"the indentation emulator knows the paper's cell only, not {', '.join(other)}: "
+                             "fit these rows with FE runs (indent_emulator=None)")
+        em, proto = self.indent_emulator, IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell)
+        if abs(proto.depth / proto.R_cell - 0.5 * em.s_[-1]) > 1e-9 or R_cell != IndentProtocol.R_cell:
+            raise ValueError(f"the indentation emulator was trained at R_cell = {IndentProtocol.R_cell * 1e6:g} µm "
+                             f"and depth {0.5 * em.s_[-1]:g} R_cell; these rows have R_cell = {R_cell * 1e6:g} µm")
+        X = np.array([proto.relaxation_time * proto.speed / R_cell, gamma / (G * R_cell)])
+        Fs = em.predict(X)
+        k = em.predict_stiffness(X) * G * R_cell
+        return float(k * 1e3), em.s_ * R_cell / proto.speed, Fs * G * R_cell**2 * 1e9
 
     def predict(self, x, data: Measurements | None = None) -> np.ndarray:
         """Predictions of the rows of ``data`` (default: all), with the correction if any."""
@@ -848,7 +877,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
              profile: bool = True, discretisation: str | None = None, indent_steps: int = 300,
-             max_iter: int = 20) -> dict:
+             max_iter: int = 20, indent_emulator=None) -> dict:
     """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
     also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
     ``profile``; about 8 conditional fits). ``discretisation``: a finer resolution than
@@ -858,13 +887,18 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     discretisation error, which otherwise reads as misfit or biases the fit (report
     ``discretisation``). ``indent_steps``: time steps per indentation stroke; ``max_iter``:
     the evaluation budget of the base fit and of each refit (:func:`fit`). Indentation
-    rows with a fitted G (``G=None``) start from :func:`_start` unless ``x0`` is given."""
+    rows with a fitted G (``G=None``) start from :func:`_start` unless ``x0`` is given.
+    ``indent_emulator`` (a fitted :class:`surrogate.indent.IndentEmulator`): indentation
+    rows from it instead of FE runs; the candidates it cannot run are skipped and listed
+    in the report's ``skipped``."""
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
     if not (data.role == "fit").any():
         raise DataError(f"{data.path or 'data'}: no rows with role 'fit'")
     fwd = Forward(data, (), G=G, edge=edge, resolution=resolution, indent_resolution=indent_resolution,
-                  indent_steps=indent_steps, shear_rate_ref=shear_rate_ref)
+                  indent_steps=indent_steps, shear_rate_ref=shear_rate_ref, indent_emulator=indent_emulator)
+    skipped = [c.name for c in library if not fwd.represents(c.name)]
+    library = [c for c in library if fwd.represents(c.name)]
     say("fitting the base model")
     if x0 is None:
         x0 = _start(fwd, prior)
@@ -892,7 +926,8 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             " refitting the base model with σ² + δ²")
         base = fit(fwd, prior, x0=base.x, max_iter=max_iter)
     report = dict(base=_fit_summary(fwd, base), candidates=[], refits=[], chosen=None, partial=None,
-                  discretisation=disc)
+                  discretisation=disc, skipped=skipped,
+                  indent_model="emulator" if indent_emulator is not None else "FE")
     say(f"base χ²/dof = {base.chi2 / base.dof:.3g} (p = {base.p_value:.3g}); tracing {len(library)} candidates")
     scores = sorted((score(fwd, base, c) for c in library), key=lambda s: -s["score"])
     report["candidates"] = scores
@@ -1245,8 +1280,16 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
             lines.append(f"| {r['effect']} | {r['chi2_dof']:.3g} | {r['p_value']:.2g} | {r['delta_aic']:.1f} ± "
                          f"{r['delta_aic_se']:.1f} | {r['log_bayes_factor']:.1f} | {p['median']:.3g} "
                          f"[{p['lo95']:.3g}, {p['hi95']:.3g}] | {prof} | {r['explains']} |")
-    if report.get("rivals") or a.get("profile"):
+    if report.get("rivals") or a.get("profile") or a.get("corrected_to") or report.get("skipped"):
         lines.append("")
+    if report.get("skipped"):
+        lines.append(f"- Skipped (the {report.get('indent_model', 'FE')} forward model cannot run them on these rows): "
+                     + ", ".join(report["skipped"]) + ".")
+    if a.get("corrected_to"):
+        u = a["uncorrected"]
+        lines.append(f"- {a['effect']}: the chosen refit corrected to resolution {a['corrected_to']} and refitted: "
+                     f"{a['params'][a['effect']]['median']:.3g}, χ²/dof {a['chi2_dof']:.3g} (uncorrected "
+                     f"{u['params']['median']:.3g}, {u['chi2_dof']:.3g}); the intervals below are the corrected fit's.")
     for r in report.get("rivals", []):
         lines.append(f"- Also explains the data: {r['label']}, ΔAIC {r['delta_aic_vs_chosen']:.1f} ± {r['se']:.1f} worse "
                      f"than the chosen effect ({'told apart' if r['distinguished'] else 'not told apart'}).")

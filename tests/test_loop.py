@@ -119,6 +119,11 @@ def test_transit_loop_refuses_bad_input_cleanly(tmp_path, capsys):
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--resolution", "default",
                  "--discretisation", "default"]) == 2
     assert "--discretisation must be finer" in capsys.readouterr().err
+    assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--emulator", "x.h5"]) == 2
+    assert "--emulator needs --indent-model emulator" in capsys.readouterr().err
+    assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--indent-model", "emulator",
+                 "--emulator", str(tmp_path / "missing.h5")]) == 2
+    assert "--emulator" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing written
 
 
@@ -288,6 +293,38 @@ def test_the_loop_traces_a_relaxation_time_rising_with_fmlp():
     (only,) = rep["candidates"]
     assert only["effect"] == "lambda_fmlp" and only["score"] > 10.0 and only["p_value"] < 1e-3, only
     assert only["share"] > 0.3, only  # it can explain a good part of the base model's χ²
+
+
+def test_the_loop_recovers_a_relaxation_time_rising_with_fmlp_through_the_emulator():
+    """The whole loop on the λ effect, with the indentation emulator (data/indent_emulator.h5)
+    as the forward model of the force rows: data from the FE oracle (default resolution, the
+    emulator's) at the three Table 1 levels with β = 0.15 and 2 % noise, as
+    validation/loop_synthetic.py makes them. The emulator runs the paper's cell and the λ
+    effect only, so the other candidates are skipped and said so; the FE loop on these data
+    (3150 s) is the validation script's."""
+    import warnings
+    from pathlib import Path
+
+    from surrogate.indent import IndentEmulator
+    from surrogate.transit_errors import ExtrapolationWarning
+
+    em = IndentEmulator.load(Path(__file__).resolve().parents[1] / "data" / "indent_emulator.h5")
+    truth = SIZES["lambda_fmlp"]
+    data = synthetic_indentation(effects=_effects("lambda_fmlp", truth), resolution="default", n_per_stroke=8,
+                                 heldout_every=4, seed=3)
+    with warnings.catch_warnings():
+        # the fit's steps leave the emulator's box at times: it warns and extrapolates
+        warnings.simplefilter("ignore", ExtrapolationWarning)
+        rep = run_loop(data, G=None, indent_emulator=em)
+    assert rep["indent_model"] == "emulator" and rep["n_fe"] == 0
+    assert sorted(rep["skipped"]) == sorted(c.name for c in LIBRARY if c.name != "lambda_fmlp")
+    assert rep["misfit"]["flagged"] and rep["base"]["chi2_dof"] > 3.0, rep["base"]["chi2_dof"]
+    assert rep["chosen"] == "lambda_fmlp" and rep["candidates"][0]["effect"] == "lambda_fmlp", rep["verdict"]
+    after = rep["after"]
+    assert after["chi2_dof"] <= 1.5, after["chi2_dof"]
+    assert after["errors_heldout"]["chi2"] < rep["base"]["errors_heldout"]["chi2"]
+    wide = after["profile"]["levels"]["0.999"]
+    assert not after["profile"]["better_fit"] and wide["lo"] <= truth <= wide["hi"], (after["params"], wide)
 
 
 def test_force_rows_and_fmlp_levels_round_trip_through_a_file(tmp_path):
