@@ -69,6 +69,10 @@ class Resolution:
     interface_factor: float = 0.5  # a compound cell's nucleus interface is meshed at this times h (at h the
     # staircase of whole elements made coarse entry times jump by several % between nearby viscosities)
     min_quality: float = 0.3  # remesh when a moved triangle's radius ratio drops below this
+    # redistribute the surface when an edge is longer than long_edge_ratio or shorter than
+    # short_edge_ratio times its target (CellSolver.spacing_off)
+    long_edge_ratio: float = 1.5
+    short_edge_ratio: float = 0.5
     spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
     spline_tol: float = 0.02  # ... when they are more than about this many chords off it
     convect: str = "post"  # Maxwell convected stress: F of this step after the solve ("post") or the last one ("lagged")
@@ -102,7 +106,13 @@ class Resolution:
                        curvature_resolution=self.curvature_resolution * h_factor, cfl=self.cfl * dt_factor)
 
     def as_dict(self) -> dict:
-        return dict(self.__dict__)
+        """The settings (a store key holds them). A setting added after oracle 0.5.0 is left
+        out while it has its default, so the keys of runs whose numerics it leaves alone
+        stay as they were."""
+        return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == _ADDED_SINCE_050[k])}
+
+
+_ADDED_SINCE_050 = {"long_edge_ratio": 1.5, "short_edge_ratio": 0.5}
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:
@@ -857,7 +867,8 @@ class CellSolver:
         # mid-node off-centre along the chord, as a fraction of the chord
         chord = curve.X[:, 1:] - curve.X[:, :-1]
         along = np.abs(np.sum(off * chord, axis=0)) / np.sum(chord**2, axis=0)
-        return bool(ratio.max() > 1.5 or ratio.min() < 0.5 or along.max() > 0.15)
+        return bool(ratio.max() > self.res.long_edge_ratio or ratio.min() < self.res.short_edge_ratio
+                    or along.max() > 0.15)
 
     @staticmethod
     def _map_contact(state, mesh, res) -> np.ndarray:

@@ -116,10 +116,19 @@ class IndentResult:
 
 def indent_resolution(name: str = "default") -> Resolution:
     """The transit presets with a finer contact zone (the 0.15 µm corner is 0.0375 R_cell)
-    and a step bound of 1/300 of a stroke."""
+    and a step bound of 1/300 of a stroke, and a surface redistributed only when an edge is
+    shorter than 0.35 of its target (transit: 0.5). Each redistribution re-meshes and
+    transfers the stress, and each transfer smooths the stress peak at the indenter's
+    corner: the force fell by 0.1–0.3 % at every re-mesh of the loading stroke. Half of
+    the 22 re-meshes of a default run were one step after the one before (an edge at the
+    edge of the contact zone at 0.45–0.49 of a target that the new contact set had just
+    doubled). At 0.35, 12 re-meshes; the default stiffness of the stiffest Table 1 cell
+    over step bounds of 1/200 to 1/900 of a stroke spread by 0.18 % (sd), against 0.45 %
+    (docs/validation/indent_table1.md)."""
     base = Resolution.named(name)
     base.contact_factor = 0.25
     base.h_min_factor = 0.2
+    base.short_edge_ratio = 0.35
     return base
 
 
