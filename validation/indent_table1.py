@@ -76,6 +76,29 @@ def convergence(base, k):
                 corner=k["indenter zone only (contact edge h/8, min h/10)"] / base - 1)
 
 
+STEP_SCAN = (200, 300, 450, 600, 900)  # steps per stroke of the reproducibility scan
+
+
+def step_scan(rate):
+    """The stiffest set at default resolution over several step bounds: its spread is the
+    mesh-to-mesh (re-mesh) scatter of a default run, since the step bound changes when each
+    re-mesh falls, and its trend the time-step error."""
+    _, G, mu, _ = ROWS[2]
+    rows = []
+    for sps in STEP_SCAN:
+        n = [0]
+
+        def count(st, r, log):
+            n[0] += st.mesh.t is not r.mesh.t
+
+        r = run_indent(IndentProtocol(G, mu, GAMMA), "default", steps_per_stroke=sps, on_step=count,
+                       objective_rate=rate)
+        rows.append(dict(steps_per_stroke=sps, stiffness=r.summary()["stiffness_nN_per_um"], steps=r.steps,
+                         remeshes=n[0], wall_s=r.wall_s))
+        print("step scan", sps, rows[-1]["stiffness"], n[0], flush=True)
+    return rows
+
+
 def force_at(r, depth_um):
     """Loading-branch force (nN) at a depth (µm)."""
     load = r.t <= r.protocol.t_turn * (1 + 1e-12)
@@ -86,6 +109,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rate", default=DEFAULT_RATE, choices=RATES)
     ap.add_argument("--render", action="store_true", help="rewrite the page from its JSON, without running")
+    ap.add_argument("--step-scan-only", action="store_true",
+                    help="rerun only the step-bound scan, keep the rest of the JSON, and rewrite the page")
     args = ap.parse_args()
     rate = args.rate
     stem = "indent_table1" if rate == DEFAULT_RATE else f"indent_table1_{rate}"
@@ -93,8 +118,10 @@ def main():
     upper_page = ROOT / "docs" / "validation" / "indent_table1_upper.json"
     if rate != "upper" and upper_page.exists():
         upper = {r["fmlp_M"]: r["stiffness"] for r in json.loads(upper_page.read_text())["rows"]}
-    if args.render:
+    if args.render or args.step_scan_only:
         out = json.loads((ROOT / "docs" / "validation" / f"{stem}.json").read_text())
+        if args.step_scan_only:
+            out["step_scan"] = step_scan(rate)
     else:
         out = compute(rate)
     render(out, rate, stem, upper)
@@ -128,6 +155,7 @@ def compute(rate):
     out["convergence"] = convergence(base, {r["variant"]: r["stiffness"] for r in out["refinement"]})
     out["convergence"]["force_change"] = next(r["force_change_at_depth_um"] for r in out["refinement"]
                                               if "force_change_at_depth_um" in r)
+    out["step_scan"] = step_scan(rate)
     return out
 
 
@@ -173,15 +201,26 @@ def render(out, rate, stem, upper):
           f"refinement next to the indenter alone (contact edge h/8, smallest edge h/10) moves the stiffness "
           f"{100 * c['corner']:+.2f} % (force change at h/2 along the loading stroke: " +
           ", ".join(f"{100 * v:+.2f} % at {float(d):g} µm" for d, v in c["force_change"].items()) + ").",
-          "", "Reproducibility of the default run (measured outside this script): the same oracle code gave "
-          "3.4860 nN/µm for this case on 2026-12-15 (commit 112a0cc) and 3.5080 on 2026-12-18 with other library "
-          "versions (gmsh 4.15.2, numpy 2.4.6, scipy 1.17.1, scikit-fem 12.0.2), while its h/2 run agreed to 1e-10. "
-          "The two force histories are identical for 50 steps and then part: one remesh came out differently, and "
-          "the stiffness moved by 0.6 %. So a default-resolution stiffness carries a mesh-to-mesh spread of that "
-          "size, and the h/2 and dt/2 changes above carry it too (on 2026-12-15: h/2 +1.00 %, dt/2 −0.57 %). The "
-          "time step is the larger error here: dt/2 lowers the stiffness by 1.2 % from today's default (first-order "
-          "position and stress updates). Meeting ≤ 1 % with margin needs a second-order step, or 600 steps per "
-          "stroke, which doubles the run time (the dt/2 run above took 24 s, the default 10 s; the budget is 10 s)."]
+          ""]
+    scan = out.get("step_scan")
+    if scan:
+        k = np.array([r["stiffness"] for r in scan])
+        L += ["Reproducibility of a default run: the stiffest set over several step bounds (steps per stroke). "
+              "Each re-mesh transfers the stress and smooths its peak at the indenter's corner (the force drops by "
+              "0.1–0.3 % there), and where the re-meshes fall moves with the step, so the spread of this scan is the "
+              "mesh-to-mesh scatter of one default run and its trend the time-step error:", "",
+              "| steps per stroke | stiffness (nN/µm) | re-meshes | wall (s) |", "|---|---|---|---|"]
+        for r in scan:
+            L.append(f"| {r['steps_per_stroke']} | {r['stiffness']:.4f} | {r['remeshes']} | {r['wall_s']:.0f} |")
+        mean, sd = float(k.mean()), float(k.std(ddof=1))
+        h2 = next(r["stiffness"] for r in out["refinement"] if r["variant"] == "h/2, same step bound")
+        slope = float(np.polyfit([1.0 / r["steps_per_stroke"] for r in scan], k, 1)[0]) / 300.0
+        L += ["", f"Mean {mean:.4f} nN/µm, sd {100 * sd / mean:.2f} %, range {100 * (k.max() - k.min()) / mean:.2f} %; "
+              f"a straight line in the step (1/steps) gives {100 * slope / mean:+.2f} % from dt to 0 at 300 steps per "
+              f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %. (With the "
+              "transit presets' redistribution rule, an edge below 0.5 of its target, the same scan gave 3.4966, "
+              "3.5080, 3.4981, 3.4661 and 3.4792: sd 0.45 %, 22 re-meshes a run; the indentation presets now wait "
+              "for 0.35, `oracle.experiments.indent.indent_resolution`.)"]
     if upper:
         L += ["", "Against the upper-convected law (indent_table1_upper.md):", "",
               "| fMLP (M) | corotational | upper-convected | ratio |", "|---|---|---|---|"]
