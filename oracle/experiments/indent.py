@@ -117,18 +117,20 @@ class IndentResult:
 def indent_resolution(name: str = "default") -> Resolution:
     """The transit presets with a finer contact zone (the 0.15 µm corner is 0.0375 R_cell)
     and a step bound of 1/300 of a stroke, and a surface redistributed only when an edge is
-    shorter than 0.35 of its target (transit: 0.5). Each redistribution re-meshes and
+    shorter than 0.42 of its target (transit: 0.5). Each redistribution re-meshes and
     transfers the stress, and each transfer smooths the stress peak at the indenter's
-    corner: the force fell by 0.1–0.3 % at every re-mesh of the loading stroke. Half of
-    the 22 re-meshes of a default run were one step after the one before (an edge at the
-    edge of the contact zone at 0.45–0.49 of a target that the new contact set had just
-    doubled). At 0.35, 12 re-meshes; the default stiffness of the stiffest Table 1 cell
-    over step bounds of 1/200 to 1/900 of a stroke spread by 0.18 % (sd), against 0.45 %
-    (docs/validation/indent_table1.md)."""
+    corner: the force fell by 0.1–0.3 % at every re-mesh of the loading stroke. At 0.5 half
+    of the 22 re-meshes of the stiffest Table 1 cell came one step after the one before (an
+    edge at the edge of the contact zone at 0.45–0.49 of a target that the new contact set
+    had just doubled). Over step bounds of 1/250 to 1/400 of a stroke at five points of the
+    emulator's box, 0.42 left the mean stiffness within 0.1 % of 0.5's and cut the spread at
+    the Table 1 point from 0.43 % to 0.19 % (sd; 14–15 re-meshes instead of 18–22); 0.35
+    cut the re-meshes further but lowered the mean by 1.2 % at λV/R = 0.087, γ/(GR) = 0.013
+    (sd 0.86 %), so edges that short cost accuracy (docs/oracle.md)."""
     base = Resolution.named(name)
     base.contact_factor = 0.25
     base.h_min_factor = 0.2
-    base.short_edge_ratio = 0.35
+    base.short_edge_ratio = 0.42
     return base
 
 
