@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "validation"))
 
 from oracle import __version__  # noqa: E402
+from oracle.store import SampleStore  # noqa: E402
 from oracle.campaign import INDENT_BOX  # noqa: E402
 from surrogate.indent import IndentEmulator  # noqa: E402
 from _report import write_outputs  # noqa: E402
@@ -72,6 +73,17 @@ def main():
         L.append(f"| {r['lam_V_over_R']:.4g} | {r['gamma_over_GR']:.4g} | {100 * r['rms_over_peak']:.3f} % | "
                  f"{100 * r['stiffness_rel_err']:+.3f} % |")
     L.append("\n(the ten worst test runs by force error)")
+    # the surface-redistribution rule each store's runs were made with (an edge below this share of its target;
+    # a setting that enters a run's settings only off its transit default of 0.5, oracle.solver.Resolution.as_dict)
+    rules = {}
+    for name in ("indent_train", "indent_test"):
+        with SampleStore(DATA / f"{name}.h5") as st:
+            rules[name] = sorted({r.settings.get("short_edge_ratio", 0.5) for r in st.records()})
+    data["short_edge_ratio"] = rules
+    L.append(f"\nRe-meshing rule of the runs (redistribute below this share of the target edge): train "
+             f"{rules['indent_train']}, test {rules['indent_test']}. The indentation presets moved from 0.5 to 0.42 "
+             "on 2026-12-18 (docs/oracle.md): the mean stiffness stays within 0.1 %, so the emulator fitted on "
+             "the 0.5 runs is scored here against runs of the current presets.")
     write_outputs("indent_emulator", data, L)
 
 
