@@ -219,8 +219,9 @@ def render(out, rate, stem, upper):
               f"a straight line in the step (1/steps) gives {100 * slope / mean:+.2f} % from dt to 0 at 300 steps per "
               f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %. (With the "
               "transit presets' redistribution rule, an edge below 0.5 of its target, the same scan gave 3.4966, "
-              "3.5080, 3.4981, 3.4661 and 3.4792: sd 0.45 %, 22 re-meshes a run; the indentation presets now wait "
-              "for 0.35, `oracle.experiments.indent.indent_resolution`.)"]
+              "3.5080, 3.4981, 3.4661 and 3.4792: sd 0.45 %, 22 re-meshes a run. The indentation presets now wait "
+              "for 0.42, `oracle.experiments.indent.indent_resolution`; 0.35 gave sd 0.18 % here but lowered the "
+              "mean by 1.2 % elsewhere in the emulator's box, docs/oracle.md.)"]
     if upper:
         L += ["", "Against the upper-convected law (indent_table1_upper.md):", "",
               "| fMLP (M) | corotational | upper-convected | ratio |", "|---|---|---|---|"]
