@@ -561,3 +561,16 @@ def test_layout_readable_with_plain_h5py(tmp_path):
         assert set(run["histories"]) == set(rec.histories)
         np.testing.assert_array_equal(run["histories/x_front"][()], rec.histories["x_front"])
         assert run["histories/t"].dtype == np.float64
+
+
+def test_settings_added_after_050_keep_the_keys_of_runs_they_leave_alone():
+    """Resolution.as_dict (a store key's settings) names short_edge_ratio only off its
+    transit default, so transit runs keep their 0.5.0 keys while indentation runs, whose
+    presets re-mesh later (0.42), get keys of their own."""
+    from oracle.experiments.indent import indent_resolution
+    from oracle.solver import Resolution
+
+    for name in ("coarse", "default", "fine"):
+        assert "short_edge_ratio" not in Resolution.named(name).as_dict()
+        assert "long_edge_ratio" not in Resolution.named(name).as_dict()
+        assert indent_resolution(name).as_dict()["short_edge_ratio"] == 0.42
