@@ -217,11 +217,11 @@ def render(out, rate, stem, upper):
         slope = float(np.polyfit([1.0 / r["steps_per_stroke"] for r in scan], k, 1)[0]) / 300.0
         L += ["", f"Mean {mean:.4f} nN/µm, sd {100 * sd / mean:.2f} %, range {100 * (k.max() - k.min()) / mean:.2f} %; "
               f"a straight line in the step (1/steps) gives {100 * slope / mean:+.2f} % from dt to 0 at 300 steps per "
-              f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %. (With the "
+              f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %." + (" (With the "
               "transit presets' redistribution rule, an edge below 0.5 of its target, the same scan gave 3.4966, "
               "3.5080, 3.4981, 3.4661 and 3.4792: sd 0.45 %, 22 re-meshes a run. The indentation presets now wait "
               "for 0.42, `oracle.experiments.indent.indent_resolution`; 0.35 gave sd 0.18 % here but lowered the "
-              "mean by 1.2 % elsewhere in the emulator's box, docs/oracle.md.)"]
+              "mean by 1.2 % elsewhere in the emulator's box, docs/oracle.md.)" if rate == DEFAULT_RATE else "")]
     if upper:
         L += ["", "Against the upper-convected law (indent_table1_upper.md):", "",
               "| fMLP (M) | corotational | upper-convected | ratio |", "|---|---|---|---|"]
