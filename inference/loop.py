@@ -362,10 +362,11 @@ class Forward:
         """(stiffness nN/µm, t s, force nN) of the indentation of the cells at ``fmlp``."""
         mu, G = self.at_level(p, mu, G, fmlp)
         eff = self._eff(p, mu, R_cell, fmlp)
-        if self.indent_emulator is not None:
-            return self._indent_emulated(R_cell, eff.viscosity(mu, G), gamma, G, eff)
         key = ("ind", R_cell, round(math.log(eff.viscosity(mu, G)), 10), round(math.log(gamma), 10),
-               round(math.log(G), 10), self._key_effects(eff))
+               round(math.log(G), 10), self._key_effects(eff), self.indent_emulator is not None)
+        if key not in self._cache and self.indent_emulator is not None:
+            # one emulator call per level and parameter point, not one per force row
+            self._cache[key] = self._indent_emulated(R_cell, eff.viscosity(mu, G), gamma, G, eff)
         if key not in self._cache:
             r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell), resolution=self.indent_resolution,
                            steps_per_stroke=self.indent_steps, effects=eff)

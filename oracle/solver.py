@@ -109,10 +109,11 @@ class Resolution:
         """The settings (a store key holds them). A setting added after oracle 0.5.0 is left
         out while it has its default, so the keys of runs whose numerics it leaves alone
         stay as they were."""
-        return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == _ADDED_SINCE_050[k])}
+        fields = self.__dataclass_fields__
+        return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
-_ADDED_SINCE_050 = {"long_edge_ratio": 1.5, "short_edge_ratio": 0.5}
+_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio")
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:
