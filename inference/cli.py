@@ -52,6 +52,8 @@ def cmd_loop(args, emit, CLIError):
     order = ["coarse", "default", "fine"]
     if args.discretisation and order.index(args.discretisation) <= order.index(args.resolution):
         raise CLIError(f"--discretisation must be finer than --resolution {args.resolution}, got {args.discretisation}")
+    if args.carry != "refit" and not args.discretisation:
+        raise CLIError("--carry needs --discretisation")
     em = None
     if args.indent_model == "emulator":
         from surrogate.indent import IndentEmulator
@@ -67,7 +69,7 @@ def cmd_loop(args, emit, CLIError):
         raise CLIError("--emulator needs --indent-model emulator")
     rep = run_loop(data, G=G, prior=prior, resolution=args.resolution, indent_resolution=args.resolution,
                    shear_rate_ref=args.shear_rate_ref, indent_emulator=em,
-                   discretisation=args.discretisation,
+                   discretisation=args.discretisation, carry_mode=args.carry,
                    progress=None if args.json else (lambda m: print("  " + m, flush=True)))
     files = write_report(rep, data, args.out)
     rep["files"] = files
@@ -92,7 +94,11 @@ def add_parsers(sub, wrap):
     pl.add_argument("--resolution", choices=["coarse", "default", "fine"], default="coarse")
     pl.add_argument("--discretisation", choices=["default", "fine"],
                     help="a finer resolution: add the oracle's discretisation error at the base fit (fine minus "
-                         "--resolution) to each row's variance before testing for misfit")
+                         "--resolution) to each row's variance before testing for misfit, and carry the chosen "
+                         "refit there (--carry)")
+    pl.add_argument("--carry", choices=["refit", "correct"], default="refit",
+                    help="with --discretisation: refit and profile the chosen effect at that resolution (default), "
+                         "or correct the coarse model towards it (first order, trust-region walk; cheaper, approximate)")
     pl.add_argument("--indent-model", choices=["fe", "emulator"], default="fe",
                     help="indentation rows from FE runs (default) or from the indentation emulator (the paper's cell "
                          "and the fMLP-dependent relaxation time only: the other candidates are skipped)")

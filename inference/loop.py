@@ -255,6 +255,10 @@ class Forward:
     # a finer resolution's correction of the predictions (with_correction): row key ->
     # (ratio, for log-scale rows, or difference)
     correction: dict = field(default_factory=dict)
+    # its gradient in the parameters (first-order correction): row key -> d c / d x (of
+    # log c for log-scale rows), about the point correction_at
+    correction_grad: dict = field(default_factory=dict)
+    correction_at: np.ndarray | None = None
     corrected_to: str | None = None
     # indentation rows from this emulator (surrogate.indent.IndentEmulator) instead of FE
     # runs: the paper's cell, with an fMLP-dependent relaxation time through its λ
@@ -280,7 +284,7 @@ class Forward:
         """The same forward model at another FE resolution (aspiration and indentation),
         with its own cache (its runs are other runs) and its FE count from 0."""
         return replace(self, resolution=resolution, indent_resolution=resolution, n_fe=0, _cache={}, correction={},
-                       corrected_to=None)
+                       correction_grad={}, correction_at=None, corrected_to=None)
 
     @staticmethod
     def _row_key(d: "Measurements", i: int) -> tuple:
@@ -290,25 +294,57 @@ class Forward:
 
         return (str(d.kind[i]), num(d.dP[i]), num(d.R_p[i]), num(d.R_cell[i]), num(d.fmlp[i]), num(d.t[i]))
 
-    def with_correction(self, x, resolution: str) -> "Forward":
+    def with_correction(self, x, resolution: str, prior: "Prior | None" = None, fine: "Forward | None" = None
+                        ) -> "Forward":
         """This forward model corrected towards a finer ``resolution``: every prediction
         times (log-scale rows) or plus (the others) the finer resolution's departure from
-        this one at the parameters ``x``, f_fine(x) / f(x) or f_fine(x) − f(x). That is the
-        first-order (constant-offset) multi-fidelity model f(θ) + [f_fine − f](x): exact at x,
-        and it carries the fine model's level, which a fit at the coarse resolution misses,
-        while the cheap model's runs (and cache) give the shape in θ. Shares the FE cache;
-        the finer runs are counted in the returned model's ``n_fe``."""
+        this one, c(θ) = f_fine(θ) / f(θ) or f_fine(θ) − f(θ), taken at the parameters ``x``.
+
+        Without ``prior`` the correction is the constant c(x) (zeroth order): exact at x, it
+        carries the fine model's level, which a fit at the coarse resolution misses, while the
+        cheap model's runs (and cache) give the shape in θ. Its fit is not the fine model's
+        fit where the two resolutions' sensitivities differ: the fit's gradient is the
+        coarse one. With ``prior`` (for the finite-difference steps and their bounds, as the
+        fit's own Jacobian) the correction is first order, c(x) + ∇c(x)·(θ − x) (in log c for
+        log rows): the corrected model then has the fine model's value and gradient at x
+        (first-order consistency, as in trust-region model management), so a fit of it is a
+        Gauss-Newton step of the fine model's fit, and the fixed point of re-taking the
+        correction at each fit is the fine model's fit. It costs one fine prediction per
+        parameter more. ``fine``: the finer forward model to use (its cache is reused);
+        by default a new one at ``resolution``. Shares this model's FE cache; the finer runs
+        made here are counted in the returned model's ``n_fe``."""
         d = self.data
-        fine = self.at_resolution(resolution)
-        hi, lo = fine.predict(x), self.predict(x)
-        if not (np.all(np.isfinite(hi)) and np.all(np.isfinite(lo))):
-            raise ValueError(f"the correction to resolution {resolution} failed on "
-                             f"{int(np.sum(~(np.isfinite(hi) & np.isfinite(lo))))} rows")
+        raw = replace(self, correction={}, correction_grad={}, correction_at=None, corrected_to=None)
+        if fine is None:
+            fine = raw.at_resolution(resolution)
+        elif fine.resolution != resolution or fine.correction:
+            raise ValueError(f"the finer model given is at resolution {fine.resolution}"
+                             f"{' and corrected' if fine.correction else ''}, not an uncorrected {resolution} one")
+        n0 = fine.n_fe
+        x = np.asarray(x, dtype=float)
         lg = d.log_scale
-        corr = {}
+
+        def departure(xx):
+            hi, lo = fine.predict(xx), raw.predict(xx)
+            if not (np.all(np.isfinite(hi)) and np.all(np.isfinite(lo))):
+                raise ValueError(f"the correction to resolution {resolution} failed on "
+                                 f"{int(np.sum(~(np.isfinite(hi) & np.isfinite(lo))))} rows")
+            if np.any(lg & ((hi <= 0) | (lo <= 0))):
+                raise ValueError(f"the correction to resolution {resolution}: a log-scale row is not positive")
+            return np.where(lg, np.log(np.where(lg, hi, 1.0) / np.where(lg, lo, 1.0)), hi - lo)
+
+        c0 = departure(x)
+        grad = None
+        if prior is not None:
+            grad = _jacobian(departure, x, self.names, prior, c0)
+        corr, cgrad = {}, {}
         for i in range(len(d)):
-            corr[self._row_key(d, i)] = float(hi[i] / lo[i]) if lg[i] else float(hi[i] - lo[i])
-        return replace(self, correction=corr, corrected_to=resolution, n_fe=fine.n_fe)
+            key = self._row_key(d, i)
+            corr[key] = float(math.exp(c0[i])) if lg[i] else float(c0[i])
+            if grad is not None:
+                cgrad[key] = grad[i].copy()
+        return replace(self, correction=corr, correction_grad=cgrad, correction_at=x.copy() if cgrad else None,
+                       corrected_to=resolution, n_fe=fine.n_fe - n0)
 
     def unpack(self, x):
         p = dict(zip(self.names, x))
@@ -406,10 +442,15 @@ class Forward:
         out = self._predict(x, d)
         if self.correction:
             lg = d.log_scale
+            dx = None if self.correction_at is None else np.asarray(x, dtype=float) - self.correction_at
             for i in range(len(d)):
-                c = self.correction.get(self._row_key(d, i))
+                key = self._row_key(d, i)
+                c = self.correction.get(key)
                 if c is None:
                     raise ValueError(f"row {i} ({d.kind[i]}) has no correction to resolution {self.corrected_to}")
+                if dx is not None:
+                    s = float(self.correction_grad[key] @ dx)
+                    c = c * math.exp(s) if lg[i] else c + s
                 out[i] = out[i] * c if lg[i] else out[i] + c
         return out
 
@@ -808,11 +849,88 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
     return out
 
 
-def _corrected_summary(fe: Forward, f: Fit, base: Fit, refit: dict, alpha: float, moved_by_profile: bool = False) -> dict:
-    """The report entry of the chosen refit corrected to a finer resolution
-    (:meth:`Forward.with_correction`), with the uncorrected refit's estimate beside it."""
+def _objective(fwd: Forward, prior: Prior, x) -> float:
+    """χ² of the fitted rows plus the prior's, as :func:`fit` minimises it."""
+    d = fwd.data.subset(fwd.data.role == "fit")
+    r = d.standardise(fwd.predict(x, d))
+    r = np.where(np.isfinite(r), r, 1e3)
+    return float(np.sum(r**2) + np.sum(prior.residuals(fwd.names, x) ** 2))
+
+
+def _correct_to(fe: Forward, f: Fit, prior: Prior, resolution: str, name: str, corrections: int = 4,
+                max_iter: int = 20, say=None):
+    """The refit ``f`` of ``fe`` carried to the fine model at ``resolution`` by a trust-region
+    walk on first-order corrected models (:meth:`Forward.with_correction` with ``prior``):
+    at the current point x the corrected model m has the fine model's value and gradient;
+    its fit within a trust box of ``radius`` refit sds per parameter (2 at first) is a trial
+    point y, and the fine objective F (χ² + prior, one fine prediction) is computed there.
+    y is accepted when F falls by at least a tenth of what m predicted (ρ ≥ 0.1); the
+    radius is quartered when ρ < 0.25 and doubled when ρ > 0.75 at the box's edge, and a
+    rejected step is retried from x with m kept. Stops when an accepted step moves the
+    parameter ``name`` by less than 0.1 of its sd, or after ``corrections`` corrected
+    models. Without the acceptance test a first-order walk on FE runs (gradients from
+    finite differences of two meshes) went 7.45 → 7.67 → 9.51 → 10.07 for a nucleus of 9.
+    Returns (corrected model, its fit under ``prior``, steps, converged, fine runs)."""
+    say = say or (lambda msg: None)
+    fine = fe.at_resolution(resolution)
+    names = fe.names
+    k = names.index(name)
+    sd0 = np.sqrt(np.clip(np.diag(f.cov), 0.0, None))
+    sd0 = np.where(sd0 > 0, sd0, [_step(n) for n in names])
+    lo, hi = prior.box(names)
+    x, F_x = f.x.copy(), _objective(fine, prior, f.x)
+    radius, steps, converged, n_models = 2.0, [], False, 0
+    m, m_fit, accepted_model = None, None, None
+    for _ in range(4 * max(int(corrections), 1)):  # rejected trials retry with the same model
+        if m is None:
+            if n_models >= max(int(corrections), 1):
+                break
+            say(f"{name}: corrected to resolution {resolution} (first order) at {x[k]:.4g}, and refitted")
+            m = fe.with_correction(x, resolution, prior=prior, fine=fine)
+            n_models += 1
+        box = Prior(prior.gaussian, dict(prior.bounds))
+        for j, n in enumerate(names):
+            box.bounds[n] = (max(lo[j], x[j] - radius * sd0[j]), min(hi[j], x[j] + radius * sd0[j]))
+        g = fit(m, box, x0=x, max_iter=max_iter)
+        M_y = g.chi2 + g.prior_chi2
+        F_y = _objective(fine, prior, g.x)
+        pred, actual = F_x - M_y, F_x - F_y
+        rho = actual / pred if pred > 1e-9 else (1.0 if actual >= -1e-9 else -math.inf)
+        sd = math.sqrt(max(g.cov[k, k], 0.0)) or sd0[k]
+        move = abs(g.x[k] - x[k]) / sd
+        ok = rho >= 0.1
+        steps.append(dict(at=float(x[k]), to=float(g.x[k]), sd=float(sd), move_sd=float(move), rho=float(rho),
+                          accepted=bool(ok), radius_sd=float(radius), chi2_fine_at=float(F_x), chi2_fine_to=float(F_y)))
+        edge = bool(np.any(np.abs(g.x - x) > 0.9 * radius * sd0))
+        if rho < 0.25:
+            radius /= 4.0
+        elif rho > 0.75 and edge:
+            radius *= 2.0
+        if not ok:
+            say(f"{name}: the fine χ² rose ({F_x:.4g} → {F_y:.4g}): step rejected, trust radius {radius:.2g} sd")
+            if radius < 1e-3:
+                break
+            continue
+        accepted_model, m_fit = m, g
+        x, F_x, m = g.x.copy(), F_y, None
+        if move < 0.1:
+            converged = True
+            break
+    if accepted_model is None:  # no step accepted: the correction at the refit, refitted
+        accepted_model = m or fe.with_correction(f.x, resolution, prior=prior, fine=fine)
+        m_fit = fit(accepted_model, prior, x0=f.x, max_iter=max_iter)
+    # the accepted model's fit without the trust box (its own fit; the profile walks it)
+    g = fit(accepted_model, prior, x0=m_fit.x, max_iter=max_iter)
+    return replace(accepted_model, n_fe=fine.n_fe), g, steps, converged, fine.n_fe
+
+
+def _corrected_summary(fe: Forward, f: Fit, base: Fit, refit: dict, alpha: float, moved_by_profile: bool = False,
+                       refitted_at: str | None = None) -> dict:
+    """The report entry of the chosen refit carried to a finer resolution, refitted there
+    (``refitted_at``) or corrected towards it (:meth:`Forward.with_correction`), with the
+    coarse refit's estimate beside it."""
     summ = _refit_summary(fe, f, base, candidate(refit["effect"]), alpha, moved_by_profile)
-    summ.update(corrected_to=fe.corrected_to,
+    summ.update(corrected_to=refitted_at or fe.corrected_to, carry="refit" if refitted_at else "correct",
                 uncorrected=dict(chi2_dof=refit["chi2_dof"], params=refit["params"][refit["effect"]]))
     return summ
 
@@ -878,7 +996,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
              library=LIBRARY, resolution: str = "coarse", indent_resolution: str = "coarse", edge: float = 0.25,
              alpha: float = 0.01, max_refits: int = 2, x0=None, progress=None, shear_rate_ref: float = 1.0,
              profile: bool = True, discretisation: str | None = None, indent_steps: int = 300,
-             max_iter: int = 20, indent_emulator=None) -> dict:
+             max_iter: int = 20, indent_emulator=None, carry_mode: str = "refit", corrections: int = 4) -> dict:
     """The whole loop on one data set; returns the report (a JSON-able dict). ``profile``:
     also compute the chosen effect's profile-likelihood interval (``chosen`` refit's
     ``profile``; about 8 conditional fits). ``discretisation``: a finer resolution than
@@ -891,7 +1009,13 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     rows with a fitted G (``G=None``) start from :func:`_start` unless ``x0`` is given.
     ``indent_emulator`` (a fitted :class:`surrogate.indent.IndentEmulator`): indentation
     rows from it instead of FE runs; the candidates it cannot run are skipped and listed
-    in the report's ``skipped``."""
+    in the report's ``skipped``. ``carry_mode``: with ``discretisation``, how the chosen
+    refit is carried to that resolution: "refit" (refitted and profiled there; exact at that
+    resolution, its runs are the finer ones) or "correct" (first-order corrected coarse
+    models along a trust-region walk checked by the finer χ², :func:`_correct_to`, at most
+    ``corrections`` models; cheap, approximate; report ``after.correction_steps``)."""
+    if carry_mode not in ("refit", "correct"):
+        raise ValueError(f"carry_mode must be 'refit' or 'correct', got {carry_mode!r}")
     say = progress or (lambda msg: None)
     prior = prior or default_prior()
     if not (data.role == "fit").any():
@@ -1005,18 +1129,28 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
     if best is not None:
         chosen = fits[best["effect"]]
     if best is not None and disc is not None:
-        # the chosen refit corrected to the discretisation resolution (Forward.with_correction):
-        # its predictions carry the finer runs' level, found at the refit, and it is refitted
-        # with them, so its parameters are the finer model's to first order. δ inflates the
-        # variance for an error of unknown sign; the correction removes the part that is
-        # known at the chosen refit (a coarse film drags more than a default one: the
-        # coarse refit's film was 7.31 [6.19, 9.09] for 10)
+        # the chosen refit carried to the discretisation resolution. δ inflates the variance
+        # for an error of unknown sign; the coarse fit is still biased where the effect's own
+        # discretisation error differs from the base model's (a coarse film drags more than a
+        # default one: the coarse refit's film was 7.31 [6.19, 9.09] for 10).
         fe, f = chosen
-        say(f"{best['effect']}: corrected to resolution {disc['resolution']} at its refit, and refitted")
-        corrected = fe.with_correction(f.x, disc["resolution"])
-        g = fit(corrected, prior, x0=f.x, max_iter=max_iter)
-        chosen = (corrected, g)
-        after = _corrected_summary(corrected, g, base, best, alpha)
+        if carry_mode == "refit":
+            # refitted and profiled at that resolution (session 12: the corrected models below
+            # put a film of 10 at 8.77 [7.67, 9.67]; the fine model's own fit was 9.31 [7.56, 10.6])
+            say(f"{best['effect']}: refitted at resolution {disc['resolution']}")
+            corrected = fe.at_resolution(disc["resolution"])
+            g = fit(corrected, prior, x0=f.x, max_iter=max_iter)
+            chosen = (corrected, g)
+            after = _corrected_summary(corrected, g, base, best, alpha, refitted_at=disc["resolution"])
+        else:
+            # first-order corrected coarse models along a trust-region walk checked by the fine
+            # χ² (_correct_to): cheap, but its profile is the coarse one plus a linear term
+            corrected, g, steps, converged, _ = _correct_to(fe, f, prior, disc["resolution"], best["effect"],
+                                                            corrections=corrections, max_iter=max_iter, say=say)
+            chosen = (corrected, g)
+            after = _corrected_summary(corrected, g, base, best, alpha)
+            after["correction_steps"] = steps
+            after["correction_converged"] = converged
     if best is not None and profile:
         # the chosen effect's interval from its profile likelihood (the Laplace one is too
         # narrow along curved ridges, docs/loop.md)
@@ -1036,7 +1170,10 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
             f = g
             chosen = (fe, f)
             if corrected is not None:
-                after = _corrected_summary(fe, f, base, best, alpha, moved_by_profile=True)
+                kept = {k: after[k] for k in ("correction_steps", "correction_converged") if k in after}
+                after = _corrected_summary(fe, f, base, best, alpha, moved_by_profile=True,
+                                           refitted_at=after["corrected_to"] if after["carry"] == "refit" else None)
+                after.update(kept)
             else:
                 fits[best["effect"]] = (fe, f)  # the rivals are compared with the moved refit
                 i = report["refits"].index(best)
@@ -1288,9 +1425,19 @@ def write_report(report: dict, data: Measurements, out_dir) -> dict:
                      + ", ".join(report["skipped"]) + ".")
     if a.get("corrected_to"):
         u = a["uncorrected"]
-        lines.append(f"- {a['effect']}: the chosen refit corrected to resolution {a['corrected_to']} and refitted: "
-                     f"{a['params'][a['effect']]['median']:.3g}, χ²/dof {a['chi2_dof']:.3g} (uncorrected "
-                     f"{u['params']['median']:.3g}, {u['chi2_dof']:.3g}); the intervals below are the corrected fit's.")
+        how = "refitted and profiled at" if a.get("carry") == "refit" else "corrected to"
+        lines.append(f"- {a['effect']}: the chosen refit {how} resolution {a['corrected_to']}: "
+                     f"{a['params'][a['effect']]['median']:.3g}, χ²/dof {a['chi2_dof']:.3g} (at the fitting resolution "
+                     f"{u['params']['median']:.3g}, {u['chi2_dof']:.3g}); the intervals below are the "
+                     f"{'refitted' if a.get('carry') == 'refit' else 'corrected'} fit's.")
+        if a.get("correction_steps"):
+            st = a["correction_steps"]
+            lines.append("  Trust-region steps on first-order corrected models, each checked by the fine χ² (ρ: "
+                         "its fall over the predicted one): "
+                         + ", ".join(f"{c['at']:.4g} → {c['to']:.4g} ({c['move_sd']:.2g} sd, ρ {c['rho']:.2g}, "
+                                     f"{'accepted' if c['accepted'] else 'rejected'})" for c in st)
+                         + ("" if a.get("correction_converged") else
+                            "; not converged (no accepted step moved the estimate by less than 0.1 sd)") + ".")
     for r in report.get("rivals", []):
         lines.append(f"- Also explains the data: {r['label']}, ΔAIC {r['delta_aic_vs_chosen']:.1f} ± {r['se']:.1f} worse "
                      f"than the chosen effect ({'told apart' if r['distinguished'] else 'not told apart'}).")

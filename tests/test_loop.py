@@ -119,6 +119,8 @@ def test_transit_loop_refuses_bad_input_cleanly(tmp_path, capsys):
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--resolution", "default",
                  "--discretisation", "default"]) == 2
     assert "--discretisation must be finer" in capsys.readouterr().err
+    assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--carry", "correct"]) == 2
+    assert "--carry needs --discretisation" in capsys.readouterr().err
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--emulator", "x.h5"]) == 2
     assert "--emulator needs --indent-model emulator" in capsys.readouterr().err
     assert main(["loop", "--data", str(tmp_path / "d.csv"), "--out", str(tmp_path / "o"), "--indent-model", "emulator",
@@ -232,7 +234,7 @@ class _DampedForward(Forward):
         return x[0] + x[2] * d.t * (1.25 if fine else 1.0) + (0.1 if fine else 0.0)
 
 
-def test_a_correction_to_the_finer_resolution_removes_its_offset_and_most_of_its_bias():
+def test_a_correction_to_the_finer_resolution_removes_its_offset_and_its_bias_at_first_order():
     from inference.loop import Measurements
 
     rng = np.random.default_rng(9)
@@ -253,11 +255,67 @@ def test_a_correction_to_the_finer_resolution_removes_its_offset_and_most_of_its
     assert f.x[2] == pytest.approx(1.25 * truth, abs=0.02)
     assert abs(g.x[2] - truth) == pytest.approx(0.2 * abs(f.x[2] - truth), abs=0.01)
     assert g.x[0] == pytest.approx(2.0, abs=0.02)
+    # the first-order correction also carries the fine slope: its fit is the fine model's
+    # fit (here linear, so at once; re-taking it at that fit leaves it where it is)
+    f1 = fe.with_correction(f.x, "fine", prior=prior)
+    assert np.allclose(f1.predict(f.x + 0.3), fe.at_resolution("fine").predict(f.x + 0.3), atol=1e-9)
+    g1 = fit(f1, prior, x0=f.x)
+    ref = fit(fe.at_resolution("fine"), prior, x0=f.x)
+    assert g1.x[2] == pytest.approx(ref.x[2], abs=1e-4) and abs(g1.x[2] - truth) < 0.02
+    g2 = fit(fe.with_correction(g1.x, "fine", prior=prior), prior, x0=g1.x)
+    assert g2.x[2] == pytest.approx(g1.x[2], abs=1e-4)
     # a row the correction does not cover is refused, not silently left uncorrected
     other = Measurements(np.array(["Lp"]), np.array([100.0]), np.array([2e-6]), np.array([4e-6]), np.array([2.0]),
                          np.array([1.0]), np.array([0.02]), np.array(["fit"]))
     with pytest.raises(ValueError, match="no correction"):
         fc.predict(g.x, other)
+
+
+def _damped_predict(self, x, d):
+    """Forward._predict of a linear stand-in for the oracle: L = log_mu + shear_b t; the
+    default resolution adds 0.005 everywhere and 25 % to the effect's slope."""
+    p = dict(zip(self.names, x))
+    fine = self.resolution == "default"
+    return p["log_mu"] + p.get("shear_b", 0.0) * d.t * (1.25 if fine else 1.0) + (0.005 if fine else 0.0)
+
+
+@pytest.mark.parametrize("mode", ["refit", "correct"])
+def test_the_loop_carries_the_chosen_refit_to_the_finer_models_fit(monkeypatch, mode):
+    """run_loop(discretisation=...) on the linear stand-in: the coarse refit reads the
+    finer resolution's steeper effect as 1.25 × the truth; refitted at the finer
+    resolution, or walked there on first-order corrected models, the chosen effect is the
+    fine model's own fit."""
+    from inference.loop import Measurements
+
+    monkeypatch.setattr(Forward, "_predict", _damped_predict)
+    rng = np.random.default_rng(11)
+    t = np.tile(np.linspace(0.0, 1.0, 20), 2)
+    n = t.size
+    truth = 0.3
+    role = np.array(["fit"] * 20 + ["heldout"] * 20)
+    d = Measurements(np.array(["Lp"] * n), np.full(n, 100.0), np.full(n, 2e-6), np.full(n, 4e-6), t,
+                     2.1 + 1.25 * truth * t + 0.005 + rng.normal(0.0, 0.02, n), np.full(n, 0.02), role)
+    rep = run_loop(d, resolution="coarse", discretisation="default", library=(candidate("shear_b"),), profile=False,
+                   carry_mode=mode)
+    assert rep["misfit"]["flagged"] and rep["chosen"] == "shear_b"
+    a = rep["after"]
+    assert a["corrected_to"] == "default" and a["carry"] == mode
+    assert a["uncorrected"]["params"]["median"] == pytest.approx(1.25 * truth, abs=0.03)
+    # the fine model's own fit of the fitted rows, as the reference
+    fine = Forward(d, ("shear_b",), resolution="default")
+    ref = fit(fine, default_prior(), x0=np.array([2.1, math.log(27e-6), truth]))
+    assert a["params"]["shear_b"]["median"] == pytest.approx(ref.x[2], abs=2e-3)
+    assert abs(a["params"]["shear_b"]["median"] - truth) < 0.03
+    if mode == "correct":
+        # the trust region (2 refit sds at first) takes the 5-sd move in two accepted steps,
+        # the linear model's ρ = 1 doubling it, and the third stays put
+        steps = a["correction_steps"]
+        assert a["correction_converged"]
+        assert all(c["accepted"] and c["rho"] == pytest.approx(1.0, abs=1e-3) for c in steps)
+        assert len(steps) == 3 and steps[-1]["move_sd"] < 0.1
+        assert [c["radius_sd"] for c in steps[:2]] == [2.0, 4.0]
+    with pytest.raises(ValueError, match="carry_mode"):
+        run_loop(d, resolution="coarse", discretisation="default", library=(), carry_mode="guess")
 
 
 def test_synthetic_aspiration_with_two_pipettes():

@@ -2,7 +2,7 @@
 
     python validation/loop_synthetic.py [--part all|effects|controls|report] [--data-resolution fine]
                                         [--fit-resolution default] [--discretisation fine] [--n-times 16]
-                                        [--seeds 2] [--controls 20] [--workers 2]
+                                        [--seeds 2] [--first-seed 0] [--controls 20] [--workers 2]
 
 ``--part effects`` (the effects and the out-of-library case) and ``--part controls`` can run
 apart (each writes docs/validation/loop_synthetic_<part>.json); ``--part report`` merges them.
@@ -37,6 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "validation"))
+
+import numpy as np  # noqa: E402
 
 from _report import OUT, write_outputs  # noqa: E402
 
@@ -78,10 +80,10 @@ def _one(task):
                                 synthetic_indentation)
     from oracle.effects import Effects
 
-    kind, effect, seed, data_res, fit_res, disc, n_times = task
+    kind, effect, seed, data_res, fit_res, disc, n_times, carry = task
     t0 = time.perf_counter()
     kw = dict(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times)
-    loop_kw = dict(resolution=fit_res, discretisation=disc)
+    loop_kw = dict(resolution=fit_res, discretisation=disc, carry_mode=carry)
     if kind == "effect" and effect in LEVEL_EFFECTS:
         # an effect across fMLP levels: indentation force curves at the three levels of
         # Table 1, the moduli fitted per level (the loop's base model is the paper's: λ shared)
@@ -89,7 +91,9 @@ def _one(task):
         data = synthetic_indentation(effects=candidate(effect).effects(truth, MU, R_CELL, Effects()),
                                      resolution=data_res, seed=seed, n_per_stroke=INDENT_PER_STROKE, heldout_every=4,
                                      steps_per_stroke=INDENT_STEPS)
-        loop_kw.update(G=None, indent_resolution=fit_res, indent_steps=INDENT_STEPS)
+        # carried by correction: a refit and profile at the finer resolution would take hours of
+        # indentation runs here
+        loop_kw.update(G=None, indent_resolution=fit_res, indent_steps=INDENT_STEPS, carry_mode="correct")
     elif kind == "effect":
         truth = SYNTHETIC_SIZES[effect]
         data = synthetic_aspiration(effects=candidate(effect).effects(truth, MU, R_CELL, Effects()), **kw)
@@ -113,8 +117,10 @@ def _one(task):
                    covered_laplace=bool(p["lo95"] <= truth <= p["hi95"]))
         if "uncorrected" in rep["after"]:  # the refit corrected to the discretisation resolution
             q = rep["after"]["uncorrected"]
-            out.update(corrected_to=rep["after"]["corrected_to"], estimate_uncorrected=q["params"]["median"],
-                       chi2_dof_uncorrected=q["chi2_dof"])
+            out.update(corrected_to=rep["after"]["corrected_to"], carry=rep["after"].get("carry", "correct"),
+                       estimate_uncorrected=q["params"]["median"],
+                       chi2_dof_uncorrected=q["chi2_dof"], correction_steps=rep["after"].get("correction_steps"),
+                       correction_converged=rep["after"].get("correction_converged"))
         if "lo95_profile" in p:  # the interval the loop reports for the chosen effect
             wide = rep["after"]["profile"]["levels"]["0.999"]
             out.update(lo95=p["lo95_profile"], hi95=p["hi95_profile"],
@@ -129,6 +135,34 @@ def _one(task):
     return out
 
 
+def reference(row, data_res, disc, n_times):
+    """The fine model's own fit of an aspiration row's data (the reference the loop's
+    corrected estimate should match): the data remade (same seed), the chosen effect fitted
+    at resolution ``disc`` with the data's own σ, started at the truth, with its Laplace
+    and profile-likelihood 95 % intervals."""
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from inference.loop import Forward, candidate, default_prior, fit, profile_interval, synthetic_aspiration
+    from oracle.effects import Effects
+
+    t0 = time.perf_counter()
+    name, truth = row["effect"], row["truth"]
+    data = synthetic_aspiration(mu=MU, resolution=data_res, heldout=(240.0,), seed=row["seed"],
+                                n_times=n_times, effects=candidate(name).effects(truth, MU, R_CELL, Effects()))
+    fine = Forward(data, (name,), resolution=disc)
+    prior = default_prior()
+    f = fit(fine, prior, x0=np.array([math.log(MU), math.log(27e-6), truth]))
+    pr = profile_interval(fine, prior, f, name)
+    m, lo, hi, _ = f.interval(name)
+    out = dict(resolution=disc, estimate=float(m), lo95_laplace=max(float(lo), 0.0), hi95_laplace=float(hi),
+               lo95=max(pr["lo"], 0.0), hi95=pr["hi"], covered=bool(max(pr["lo"], 0.0) <= truth <= pr["hi"]),
+               chi2_dof=f.chi2 / f.dof, n_fe=fine.n_fe, wall_s=time.perf_counter() - t0)
+    print(f"reference {name} seed {row['seed']}: {m:.4g} [{out['lo95']:.4g}, {out['hi95']:.4g}] "
+          f"({out['wall_s']:.0f} s)", flush=True)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-resolution", default="fine")
@@ -136,10 +170,18 @@ def main():
     ap.add_argument("--discretisation", default="fine",
                     help="resolution of the loop's discretisation-error estimate ('none': off)")
     ap.add_argument("--n-times", type=int, default=16, help="L_p frames per pressure")
+    ap.add_argument("--carry", choices=["refit", "correct"], default="refit",
+                    help="how the loop carries the chosen refit to --discretisation (run_loop carry_mode; the "
+                         "fMLP-level effect is always corrected)")
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="the noise draws are seeds first-seed .. first-seed + seeds - 1 (of 100 + k for the effects, "
+                         "300 + k outside); with --only, rows of other seeds are kept")
     ap.add_argument("--controls", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--part", choices=["all", "effects", "controls", "report"], default="all")
+    ap.add_argument("--part", choices=["all", "effects", "controls", "reference", "report"], default="all",
+                    help="reference: the fine model's own fit of each aspiration effect row's data, added to its row "
+                         "of docs/validation/loop_synthetic_effects.json (about 5 min a row)")
     ap.add_argument("--only", default="",
                     help="with --part effects: rerun only these effects (comma-separated) and keep the other "
                          "rows of docs/validation/loop_synthetic_effects.json")
@@ -149,23 +191,38 @@ def main():
 
     dr, fr = args.data_resolution, args.fit_resolution
     disc = None if args.discretisation == "none" else args.discretisation
-    common = (dr, fr, disc, args.n_times)
+    common = (dr, fr, disc, args.n_times, args.carry)
     tasks = []
     if args.part in ("all", "effects"):
         only = [e for e in args.only.split(",") if e]
         unknown = set(only) - set(SYNTHETIC_SIZES)
         if unknown or (only and args.part != "effects"):
             ap.error(f"--only takes effects of the library ({', '.join(SYNTHETIC_SIZES)}) with --part effects")
-        tasks += [("effect", e, 100 + s) + common for e in (only or SYNTHETIC_SIZES) for s in range(args.seeds)]
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        tasks += [("effect", e, 100 + s) + common for e in (only or SYNTHETIC_SIZES) for s in seeds]
         if not only:
-            tasks += [("outside", "shear_thickening", 300 + s) + common for s in range(args.seeds)]
+            tasks += [("outside", "shear_thickening", 300 + s) + common for s in seeds]
     if args.part in ("all", "controls"):
         tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
+    if args.part == "reference":
+        from inference.loop import LEVEL_EFFECTS
+
+        if disc is None:
+            ap.error("--part reference needs --discretisation (the resolution of the reference fit)")
+        path = OUT / "loop_synthetic_effects.json"
+        part = json.loads(path.read_text())
+        only = [e for e in args.only.split(",") if e]
+        for row in part["rows"]:
+            if row["kind"] == "effect" and row["effect"] not in LEVEL_EFFECTS and (not only or row["effect"] in only):
+                row["fine_fit"] = reference(row, dr, disc, args.n_times)
+                path.write_text(json.dumps(part, indent=1))
+        return
     if args.part == "effects" and args.only:
         # the rows of the other effects (and the outside case) stay as they were
         old = json.loads((OUT / "loop_synthetic_effects.json").read_text())
-        rows = [r for r in old["rows"] if r.get("effect") not in args.only.split(",")]
+        rerun = {(t[1], t[2]) for t in tasks}
+        rows = [r for r in old["rows"] if (r.get("effect"), r.get("seed")) not in rerun]
 
     def save(final: bool):
         # each part's rows so far (a run cut short keeps what it finished)
@@ -199,15 +256,20 @@ def main():
     ok_ctl = [r for r in ctl if not r["flagged"] and r["chosen"] is None]
     ok_out = [r for r in out if r["flagged"] and r["chosen"] is None]
     cov = [r for r in eff if "covered" in r]
+    refs = [r for r in eff if r.get("fine_fit") and "estimate" in r]
     summary = dict(effects_passed=len(ok_eff), effects_total=len(eff), controls_clean=len(ok_ctl),
                    controls_total=len(ctl), outside_passed=len(ok_out), outside_total=len(out),
                    covered95=sum(bool(r["covered"]) for r in cov), covered999=sum(bool(r.get("covered999")) for r in cov),
                    n_intervals=len(cov), data_resolution=dr, fit_resolution=fr, discretisation=disc,
                    n_times=args.n_times, wall_s=time.perf_counter() - t0, workers=args.workers)
     dtxt = (f"the loop adds its discretisation error, estimated at `{disc}` at the base fit, to the variance, and "
-            f"corrects the chosen refit to `{disc}` (`Forward.with_correction`, docs/loop.md): the estimates are the "
-            "corrected fit's, the uncorrected refit's in parentheses where the run recorded it"
-            if disc else "no discretisation-error estimate")
+            f"carries the chosen refit to `{disc}` (`run_loop(carry_mode=...)`, docs/loop.md: refitted and profiled "
+            f"there, or, for the fMLP-level effect, corrected towards it): the estimates are the carried fit's, the "
+            f"`{fr}` refit's in parentheses where the run recorded it" if disc else "no discretisation-error estimate")
+    uncarried = [r["effect"] for r in eff if disc and "estimate" in r and "corrected_to" not in r]
+    if uncarried:
+        dtxt += (f"; the rows of {', '.join(uncarried)} were run before the loop carried its refit and keep their "
+                 f"`{fr}` estimate")
     lines = ["# Closed loop on synthetic data with an undeclared effect (generated by validation/loop_synthetic.py)", "",
              f"Data made at resolution `{dr}`, fitted at `{fr}` ({dtxt}); L_p(t) at {args.n_times} times for 40, 80, "
              f"160, 320 Pa (fitted) and 240 Pa (held out), σ = 0.05 µm, μ = {MU:g} Pa·s, γ = 27 pN/µm, R_p = 2 µm, "
@@ -223,24 +285,35 @@ def main():
              f"- Undeclared effect flagged, named first, chosen, χ²/dof after ≤ 1.5 and its parameter inside the 95 % "
              f"interval: **{len(ok_eff)} / {len(eff)}** (intervals: {summary['covered95']} / {len(cov)} hold the "
              f"truth at 95 %, {summary['covered999']} / {len(cov)} at 99.9 %).",
+             *([f"- The fine model's own fit of the same data (`--part reference`: the chosen effect fitted at "
+                f"`{disc}` with the data's σ, started at the truth, profile interval): its 95 % interval holds the "
+                f"truth in {sum(r['fine_fit']['covered'] for r in refs)} / {len(refs)}; the loop's corrected estimate "
+                f"lies within it in {sum(r['fine_fit']['lo95'] <= r['estimate'] <= r['fine_fit']['hi95'] for r in refs)}"
+                f" / {len(refs)}, so a miss there is the noise draw's, not the loop's."] if refs else []),
              f"- Control (base-model data): no misfit and no effect in **{len(ok_ctl)} / {len(ctl)}** "
              f"({100 * len(ok_ctl) / max(len(ctl), 1):.0f} %; acceptance ≥ 95 %).",
              f"- Effect outside the library (shear-thickening): misfit reported and no candidate blamed in "
              f"**{len(ok_out)} / {len(out)}**.", "",
              "## Runs", "",
              "| case | truth | seed | flagged | named first | chosen | χ²/dof before → after | held-out RMS σ before → after | "
-             "estimate [95 %] | covered | s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "estimate [95 %] | covered | fine model's own fit [95 %] | s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         est = f"{r['estimate']:.3g} [{r['lo95']:.3g}, {r['hi95']:.3g}]" if "estimate" in r else ""
         if "estimate_uncorrected" in r:
-            est += f" (uncorrected {r['estimate_uncorrected']:.3g})"
+            st = r.get("correction_steps") or []
+            how = (f"; {sum(bool(c.get('accepted', True)) for c in st)} of {len(st)} corrected steps accepted"
+                   f"{'' if r.get('correction_converged') else ', not converged'}" if st
+                   else "; refitted" if r.get("carry") == "refit" else "; constant offset")
+            est += f" (at `{fr}` {r['estimate_uncorrected']:.3g}{how})"
+        ff = r.get("fine_fit")
+        ref = f"{ff['estimate']:.3g} [{ff['lo95']:.3g}, {ff['hi95']:.3g}]" if ff else ""
         close = [v["effect"] for v in r.get("rivals", []) if not v["distinguished"]]
         if close:
             est += f" (as good: {', '.join(close)})"
         lines.append(f"| {r['kind']} {r['effect'] or ''} | {r['truth'] if r['truth'] is not None else ''} | {r['seed']} | "
                      f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
                      f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "
-                     f"{r['wall_s']:.0f} |")
+                     f"{ref} | {r['wall_s']:.0f} |")
     write_outputs("loop_synthetic", dict(summary=summary, runs=rows), lines)
 
 
