@@ -289,7 +289,8 @@ def main():
                 f"`{disc}` with the data's σ, started at the truth, profile interval): its 95 % interval holds the "
                 f"truth in {sum(r['fine_fit']['covered'] for r in refs)} / {len(refs)}; the loop's corrected estimate "
                 f"lies within it in {sum(r['fine_fit']['lo95'] <= r['estimate'] <= r['fine_fit']['hi95'] for r in refs)}"
-                f" / {len(refs)}, so a miss there is the noise draw's, not the loop's."] if refs else []),
+                f" / {len(refs)} (a truth outside the fine model's own interval is the noise draw's miss, not "
+                f"the loop's)."] if refs else []),
              f"- Control (base-model data): no misfit and no effect in **{len(ok_ctl)} / {len(ctl)}** "
              f"({100 * len(ok_ctl) / max(len(ctl), 1):.0f} %; acceptance ≥ 95 %).",
              f"- Effect outside the library (shear-thickening): misfit reported and no candidate blamed in "
