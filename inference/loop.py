@@ -577,6 +577,13 @@ def _jacobian(fun, x, names, prior, f0):
     return J
 
 
+def _residuals(fwd: Forward, prior: Prior, x, data: Measurements) -> np.ndarray:
+    """The whitened residuals :func:`fit` minimises: the rows of ``data``, then the prior's."""
+    r = data.standardise(fwd.predict(x, data))
+    r = np.where(np.isfinite(r), r, 1e3)  # no prediction (e.g. no μ_app: the model cell is held)
+    return np.concatenate([r, prior.residuals(fwd.names, x)])
+
+
 def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | None = None, xtol: float = 1e-6,
         ftol: float = 1e-8) -> Fit:
     """MAP fit with its Laplace posterior. ``fixed`` (name -> value) holds parameters at
@@ -608,10 +615,7 @@ def fit(fwd: Forward, prior: Prior, x0=None, max_iter: int = 20, fixed: dict | N
         return x
 
     def resid(xf):
-        x = full(xf)
-        r = data.standardise(fwd.predict(x, data))
-        r = np.where(np.isfinite(r), r, 1e3)  # no prediction (e.g. no μ_app: the model cell is held)
-        return np.concatenate([r, prior.residuals(names, x)])
+        return _residuals(fwd, prior, full(xf), data)
 
     def jac(xf):
         return _jacobian(resid, xf, free_names, prior, resid(xf))
@@ -851,10 +855,7 @@ def _fit_summary(fwd: Forward, f: Fit) -> dict:
 
 def _objective(fwd: Forward, prior: Prior, x) -> float:
     """χ² of the fitted rows plus the prior's, as :func:`fit` minimises it."""
-    d = fwd.data.subset(fwd.data.role == "fit")
-    r = d.standardise(fwd.predict(x, d))
-    r = np.where(np.isfinite(r), r, 1e3)
-    return float(np.sum(r**2) + np.sum(prior.residuals(fwd.names, x) ** 2))
+    return float(np.sum(_residuals(fwd, prior, x, fwd.data.subset(fwd.data.role == "fit")) ** 2))
 
 
 def _correct_to(fe: Forward, f: Fit, prior: Prior, resolution: str, name: str, corrections: int = 4,
