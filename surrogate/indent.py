@@ -180,9 +180,12 @@ class IndentEmulator:
         if not hasattr(self, "components_"):
             raise SurrogateError("this indentation emulator is not fitted yet")
 
-    def _scores(self, Z, return_var, which=None):
+    def _scores(self, Z, return_var, which=None, latent=False):
         """Means (and variances) of (log P, log k*, score_1, ..., score_k) at unit-box points
-        Z (only the GPs in ``which``; the other columns are NaN)."""
+        Z (only the GPs in ``which``; the other columns are NaN). The variance is that of a new
+        FE run there: the GP's latent variance plus its fitted white noise, the oracle's run-to-run
+        jitter at fixed resolution (re-meshing decisions that move with the inputs); ``latent``
+        leaves the noise out (the variance of the smooth mean the GP estimates)."""
         from scipy.linalg import solve_triangular
 
         k = len(self.gp_amp_)
@@ -198,7 +201,7 @@ class IndentEmulator:
             mean[:, j] = Ks @ self.gp_alpha_[j] + self.gp_offset_[j]
             if return_var:
                 v = Ks @ self._Linv[j].T
-                var[:, j] = np.maximum(self.gp_amp_[j] - np.sum(v * v, 1), 0.0)
+                var[:, j] = np.maximum(self.gp_amp_[j] - np.sum(v * v, 1), 0.0) + (0.0 if latent else self.gp_noise_[j])
         return mean, var
 
     def _prepare(self, X):
@@ -216,11 +219,12 @@ class IndentEmulator:
                           stacklevel=3)
         return Z, one
 
-    def predict(self, X, return_var: bool = False):
+    def predict(self, X, return_var: bool = False, latent: bool = False):
         """Mean scaled force curve (n, m) at groups X (n, 2) (or (2,)); with ``return_var``
-        also the per-point predictive variance (n, m) (GP + truncation, first order)."""
+        also the per-point predictive variance (n, m) of an FE run there (GP, its white noise
+        unless ``latent``, and the truncation of the components; first order)."""
         Z, one = self._prepare(X)
-        m, v = self._scores(Z, return_var, which=[0] + list(range(2, len(self.gp_amp_))))
+        m, v = self._scores(Z, return_var, which=[0] + list(range(2, len(self.gp_amp_))), latent=latent)
         P = np.exp(m[:, :1])
         shape = self.mean_curve_ + m[:, 2:] @ self.components_
         F = P * shape
@@ -229,15 +233,30 @@ class IndentEmulator:
         var = P**2 * (v[:, 2:] @ (self.components_**2) + self.trunc_var_ + shape**2 * v[:, :1])
         return (F[0], var[0]) if one else (F, var)
 
-    def predict_stiffness(self, X, return_std: bool = False):
-        """Scaled FE stiffness k* = k / (G R_cell): log-normal GP median and sd."""
+    def predict_stiffness(self, X, return_std: bool = False, latent: bool = False):
+        """Scaled FE stiffness k* = k / (G R_cell): log-normal GP median and sd (of an FE run
+        there; of the GP's smooth mean with ``latent``)."""
         Z, one = self._prepare(X)
-        m, v = self._scores(Z, return_std, which=(1,))
+        m, v = self._scores(Z, return_std, which=(1,), latent=latent)
         k = np.exp(m[:, 1])
         if not return_std:
             return k[0] if one else k
         sd = k * np.sqrt(np.expm1(v[:, 1]))
         return (k[0], sd[0]) if one else (k, sd)
+
+    def loo_z(self) -> np.ndarray:
+        """Leave-one-out standardised residuals (n_train, k) of each GP (log P, log k*, the
+        component scores) on its own training runs, in closed form (Rasmussen & Williams 2006,
+        Eq. 5.12): r_i = α_i / [K⁻¹]_ii with variance 1 / [K⁻¹]_ii, noise included. Near unit
+        variance means the fitted intervals are calibrated on the training distribution."""
+        from scipy.linalg import cho_solve
+
+        self._check_fitted()
+        out = []
+        for Lj, aj in zip(self.gp_L_, self.gp_alpha_):
+            d = np.diag(cho_solve((Lj, True), np.eye(len(Lj))))
+            out.append(aj / np.sqrt(d))
+        return np.stack(out, axis=1)
 
     def curve_stiffness(self, F):
         """Least-squares slope on the loading stroke of curves on the emulator's grid."""

@@ -65,6 +65,36 @@ def test_emulator_accuracy_and_round_trip(emulator, tmp_path):
     np.testing.assert_array_equal(back.predict_stiffness(Xt, True)[1], sk)
 
 
+def test_emulator_intervals_include_the_runs_own_jitter():
+    """FE runs scatter about a smooth law (re-meshing decisions): trained on stiffnesses with a
+    0.5 % jitter, the emulator's white noise finds it, its intervals for a new run include it
+    (and so cover new noisy runs at 95 %), the latent ones for the smooth mean do not, and the
+    closed-form leave-one-out residuals have unit variance."""
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng(4)
+
+    def draws(u):
+        X = np.exp(np.log(BOX[0]) + u * (np.log(BOX[1]) - np.log(BOX[0])))
+        F, _ = law(X)
+        k = F @ _slope_weights()
+        return X, F, k, k * np.exp(0.005 * rng.standard_normal(len(k)))
+
+    X, F, k, k_noisy = draws(qmc.Sobol(2, scramble=True, seed=2).random_base2(7))
+    em = IndentEmulator(box=BOX, n_restarts=0).fit(X, F, S, DEPTH, k_noisy)
+    assert 0.0035 < math.sqrt(em.gp_noise_[1]) < 0.007
+    Xt, _, kt, kt_noisy = draws(qmc.Sobol(2, scramble=True, seed=3).random_base2(7))
+    kp, sd = em.predict_stiffness(Xt, return_std=True)
+    _, sd_lat = em.predict_stiffness(Xt, return_std=True, latent=True)
+    assert np.all(sd > sd_lat) and np.all(sd >= 0.0035 * kp)
+    cover = np.mean(np.abs(kt_noisy - kp) <= 1.96 * sd)
+    assert 0.88 <= cover <= 1.0, cover
+    assert np.mean(np.abs(kt_noisy - kp) <= 1.96 * sd_lat) < 0.8  # the smooth mean's intervals miss the jitter
+    assert np.mean(np.abs(kt - kp) <= 1.96 * sd_lat) >= 0.85  # ... but hold the smooth law itself
+    z = em.loo_z()[:, 1]
+    assert 0.7 < np.mean(z**2) < 1.4 and np.mean(np.abs(z) <= 1.96) >= 0.9
+
+
 def test_data_files_are_checked(tmp_path):
     ok = read_stiffness("data/measured/worthen1989_stiffness.csv")
     assert ok.k.tolist() == pytest.approx([0.540e-3, 1.65e-3, 3.48e-3]) and ok.fmlp.tolist() == [0, 1e-9, 1e-6]

@@ -48,11 +48,26 @@ def main():
     kerr = kp / Kt[ok] - 1
     z = np.abs(kp - Kt[ok]) / ks
     zc = np.abs(Fp - Ft[ok]) / np.sqrt(np.maximum(V, 1e-300))
+    # the same without the GP's white noise (the oracle's run-to-run jitter): intervals for the smooth mean
+    _, ks_lat = em.predict_stiffness(Xt[ok], return_std=True, latent=True)
+    _, V_lat = em.predict(Xt[ok], return_var=True, latent=True)
+    z_lat = np.abs(kp - Kt[ok]) / ks_lat
+    zc_lat = np.abs(Fp - Ft[ok]) / np.sqrt(np.maximum(V_lat, 1e-300))
+    loo = em.loo_z()  # leave-one-out on the training runs: columns log P, log k*, scores
+    log_err = np.log(Kt[ok] / kp)
     data = dict(n_train=em.n_train_, n_failed_train=em.n_failed_, n_test=int(ok.sum()), n_failed_test=int((~ok).sum()),
                 components=int(len(em.components_)), explained=float(em.explained_[-1]), fit_s=fit_s,
                 rms_over_peak=dict(median=float(np.median(rms)), max=float(rms.max())),
                 stiffness_rel_err=dict(median=float(np.median(np.abs(kerr))), max=float(np.abs(kerr).max())),
                 stiffness_coverage95=float(np.mean(z <= 1.96)), curve_point_coverage95=float(np.mean(zc <= 1.96)),
+                stiffness_coverage95_latent=float(np.mean(z_lat <= 1.96)),
+                curve_point_coverage95_latent=float(np.mean(zc_lat <= 1.96)),
+                stiffness_noise_sd_log=float(np.sqrt(em.gp_noise_[1])),
+                stiffness_test_log_error=dict(mean=float(log_err.mean()), sd=float(log_err.std(ddof=1))),
+                loo_train=dict(stiffness_z2_mean=float(np.mean(loo[:, 1] ** 2)),
+                               stiffness_coverage95=float(np.mean(np.abs(loo[:, 1]) <= 1.96)),
+                               peak_coverage95=float(np.mean(np.abs(loo[:, 0]) <= 1.96)),
+                               scores_coverage95=float(np.mean(np.abs(loo[:, 2:]) <= 1.96))),
                 per_run=[dict(lam_V_over_R=float(x[0]), gamma_over_GR=float(x[1]), rms_over_peak=float(r),
                               stiffness_rel_err=float(e)) for x, r, e in zip(Xt[ok], rms, kerr)])
     pf = lambda c: "PASS" if c else "FAIL"  # noqa: E731
@@ -66,8 +81,21 @@ def main():
          f"{pf(rms.max() <= 0.01)} |",
          f"| stiffness error | {100 * np.median(np.abs(kerr)):.3f} % | {100 * np.abs(kerr).max():.3f} % | ≤ 1 % | "
          f"{pf(np.abs(kerr).max() <= 0.01)} |", "",
-         f"95 % predictive intervals contain {100 * data['stiffness_coverage95']:.0f} % of the test stiffnesses and "
-         f"{100 * data['curve_point_coverage95']:.0f} % of the test force samples.", "",
+         f"95 % predictive intervals of an FE run (the GP's latent variance plus its fitted white noise, the "
+         f"oracle's run-to-run jitter, sd {100 * data['stiffness_noise_sd_log']:.2f} % in the stiffness) contain "
+         f"{100 * data['stiffness_coverage95']:.0f} % of the test stiffnesses and "
+         f"{100 * data['curve_point_coverage95']:.0f} % of the test force samples; without the noise (`latent=True`, "
+         f"intervals for the smooth mean) {100 * data['stiffness_coverage95_latent']:.0f} % and "
+         f"{100 * data['curve_point_coverage95_latent']:.0f} %.", "",
+         f"Leave-one-out on the training runs (closed form, `IndentEmulator.loo_z`): the 95 % intervals contain "
+         f"{100 * data['loo_train']['stiffness_coverage95']:.0f} % of the stiffnesses (mean z² "
+         f"{data['loo_train']['stiffness_z2_mean']:.2f}), {100 * data['loo_train']['peak_coverage95']:.0f} % of the "
+         f"peak forces and {100 * data['loo_train']['scores_coverage95']:.0f} % of the shape scores. On the test runs "
+         f"the stiffness error is {100 * data['stiffness_test_log_error']['mean']:+.2f} % ± "
+         f"{100 * data['stiffness_test_log_error']['sd']:.2f} % (mean ± sd): the test store was made with the current "
+         "presets, the training store with the earlier re-meshing rule (below), so the shortfall of the test coverage "
+         "against the training one is probably that change of the oracle; a training store regenerated with the current "
+         "presets would test it.", "",
          "| λV/R | γ/(GR) | RMS/peak | stiffness error |", "|---|---|---|---|"]
     for r in sorted(data["per_run"], key=lambda r: -r["rms_over_peak"])[:10]:
         L.append(f"| {r['lam_V_over_R']:.4g} | {r['gamma_over_GR']:.4g} | {100 * r['rms_over_peak']:.3f} % | "
