@@ -139,6 +139,7 @@ class TaylorHood:
         nf = self.nf
         keyc = C[ok] * nf + R[ok]  # column-major order
         uniq, inv = np.unique(keyc, return_inverse=True)
+        self._keys = uniq
         self._inv = inv
         self._nnz = len(uniq)
         self.indices = (uniq % nf).astype(np.int32)
@@ -237,6 +238,15 @@ class TaylorHood:
         vals = np.concatenate([A_el.ravel(), S_rr.ravel(), S_zz.ravel(), np.full(self.nv, -eps)])
         data = np.bincount(self._inv, weights=vals[self._ok], minlength=self._nnz)
         return data
+
+    def entry_index(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Positions in the data array (full CSC pattern) of the free-dof entries (rows, cols);
+        every pair must be in the pattern."""
+        key = np.asarray(cols, dtype=np.int64) * self.nf + np.asarray(rows, dtype=np.int64)
+        k = np.searchsorted(self._keys, key)
+        if np.any(k >= len(self._keys)) or np.any(self._keys[np.minimum(k, len(self._keys) - 1)] != key):
+            raise ValueError("an entry outside the matrix pattern")
+        return k
 
     def csc(self, data: np.ndarray) -> sparse.csc_matrix:
         return sparse.csc_matrix((data, self.indices, self.indptr), shape=(self.nf, self.nf))

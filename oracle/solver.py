@@ -17,8 +17,10 @@ incompressible cell (Taylor–Hood P2/P1 on six-node isoparametric triangles, ax
 * frictionless contact with rigid bodies: for every free-surface node near a body, the
   linearised non-penetration condition gap + dt n·(u − V) ≥ 0 with a non-negative
   multiplier λ (a nodal force along the body normal). The resulting linear
-  complementarity problem is solved exactly on the small dense Schur complement of the
-  candidate set (one sparse factorisation per step, no active-set cycling).
+  complementarity problem is solved on the last step's active set when that (or one of
+  two primal-dual updates of it) holds, with one factorisation of K + κ C_Aᵀ C_A and
+  augmented-Lagrangian multipliers; otherwise exactly on the small dense Schur complement
+  of the candidate set (docs/oracle.md, Contact). A fixed number of tries: no cycling.
 
 Positions move with the computed velocity (forward position update, implicit
 velocity: the scheme is first order in dt). The free surface is a chain of quadratic
@@ -261,6 +263,10 @@ class CellSolver:
         self.res = resolution or Resolution()
         self.candidate_distance = candidate_distance
         self.n_factorisations = 0
+        # contact steps solved on the last step's active set (one factorisation, no Schur
+        # complement) and steps that fell back to the exact complementarity solve
+        self.n_contact_guessed = 0
+        self.n_contact_exact = 0
         self.n_redistributions = 0
         self.n_fold_repairs = 0
         self.n_remeshes = 0
@@ -484,11 +490,6 @@ class CellSolver:
         asm = self._assemble(state.mesh, dt, state.t, state.contact, prestress=pre, mu=mu_eff)
         th = asm["space"]
         rhs, pos, nu, ntot = asm["rhs"], asm["pos"], asm["nu"], asm["ntot"]
-        try:
-            th.factor(asm["data"], asm["eps"])
-        except LinearSolveError as exc:
-            raise SolverError(str(exc)) from None
-        self.n_factorisations += 1
         # ---- contact: candidate (body, node) pairs
         curve = asm["curve"]
         pts = _chain_node_points(curve)
@@ -526,16 +527,31 @@ class CellSolver:
             wr = np.where(jr >= 0, normals[0], 0.0)
             jr = np.maximum(jr, 0)
             wz = normals[1]
-            CT = np.zeros((nf, m))
-            CT[jr, np.arange(m)] += wr
-            CT[jz, np.arange(m)] += wz
-            x0 = th.solve(rhs)
-            Z = th.solve_columns(CT)
-            Sm = wr[:, None] * Z[jr] + wz[:, None] * Z[jz]
-            Sm = 0.5 * (Sm + Sm.T)
-            lam = _solve_lcp(Sm, cvals - (wr * x0[jr] + wz * x0[jz]))
-            x = x0 + Z @ lam
+            x = None
+            guess = state.contact
+            if self.contact_guess and guess is not None and len(guess) == pts.shape[1] and guess[owners].any():
+                # primal-dual active-set updates of the guess, each on one factorisation
+                g = guess[owners]
+                for _ in range(1 + self.contact_retries):
+                    x, lam, g = self._guessed_contact(th, asm, g, jr, jz, wr, wz, cvals)
+                    if x is not None or g is None or not g.any():
+                        break
+                if x is not None:
+                    self.n_contact_guessed += 1
+            if x is None:
+                self._factor(th, asm["data"], asm["eps"])
+                self.n_contact_exact += 1
+                CT = np.zeros((nf, m))
+                CT[jr, np.arange(m)] += wr
+                CT[jz, np.arange(m)] += wz
+                x0 = th.solve(rhs)
+                Z = th.solve_columns(CT)
+                Sm = wr[:, None] * Z[jr] + wz[:, None] * Z[jz]
+                Sm = 0.5 * (Sm + Sm.T)
+                lam = _solve_lcp(Sm, cvals - (wr * x0[jr] + wz * x0[jz]))
+                x = x0 + Z @ lam
         else:
+            self._factor(th, asm["data"], asm["eps"])
             x = th.solve(rhs)
         xfull = np.zeros(ntot)
         xfull[asm["keep"]] = x
@@ -605,6 +621,84 @@ class CellSolver:
             courant=courant,
             u_max_all=float(np.max(np.hypot(u[0::2], u[1::2]))),
         )
+
+    # the guessed-active-set contact solve: penalty κ = contact_kappa × (median z diagonal of
+    # the active nodes), augmented-Lagrangian updates until the multipliers move by less than
+    # contact_tol of their largest (round-off stalls them at ~1e-10), at most contact_updates
+    # solves; up to contact_retries active-set updates before the exact solve
+    contact_guess = True
+    contact_kappa = 1.0e6
+    contact_tol = 1.0e-8
+    contact_updates = 12
+    contact_retries = 2
+
+    def _factor(self, th, data, eps):
+        try:
+            th.factor(data, eps)
+        except LinearSolveError as exc:
+            raise SolverError(str(exc)) from None
+        self.n_factorisations += 1
+
+    def _guessed_contact(self, th, asm, guess, jr, jz, wr, wz, cvals):
+        """The contact step with the last step's active set A as a guess: factorise
+        K + κ C_Aᵀ C_A (the pattern of K: a node's two velocity dofs are already coupled),
+        then the multipliers by augmented-Lagrangian updates λ ← λ + κ (c_A − C_A x) on that
+        one factor. Each iterate solves K x = rhs + C_Aᵀ λ exactly, so at convergence x and λ
+        solve the equality-constrained problem on A. Returns (x, λ, A) if that is the
+        complementarity solution (λ_A ≥ 0, no other candidate node moving into its body); if
+        not, (None, None, A') with the next primal-dual active-set guess A' (the nodes that
+        pull leave, the nodes that would move into a body join), or A' None when the updates
+        did not converge. The caller solves the complementarity problem exactly when no guess
+        holds. Saves the m column solves of the Schur complement."""
+        a = np.flatnonzero(guess)
+        data = asm["data"]
+        kappa = self.contact_kappa * float(np.median(np.abs(data[th.entry_index(jz[a], jz[a])])))
+        rows, cols, vals = [], [], []
+        for ja, wa in ((jr, wr), (jz, wz)):
+            for jb, wb in ((jr, wr), (jz, wz)):
+                rows.append(ja[a])
+                cols.append(jb[a])
+                vals.append(kappa * wa[a] * wb[a])
+        rows, cols, vals = (np.concatenate(v) for v in (rows, cols, vals))
+        nz = vals != 0.0  # an eliminated u_r on the axis has weight 0 (and a stand-in index)
+        pen = data.copy()
+        np.add.at(pen, th.entry_index(rows[nz], cols[nz]), vals[nz])
+        self._factor(th, pen, asm["eps"])
+        rhs = asm["rhs"]
+        ra, za, wra, wza, ca = jr[a], jz[a], wr[a], wz[a], cvals[a]
+        lam_a = np.zeros(len(a))
+
+        def update(lam_a, refine):
+            b = rhs.copy()
+            v = lam_a + kappa * ca
+            np.add.at(b, ra, wra * v)
+            np.add.at(b, za, wza * v)
+            x = th.solve(b, refine=refine)
+            step = kappa * (ca - (wra * x[ra] + wza * x[za]))
+            return x, lam_a + step, np.max(np.abs(step))
+
+        # updates on the bare factor until the multipliers settle to 10 contact_tol, then on
+        # refined solves (the pressure regularisation removed as in TaylorHood.solve)
+        refine = False
+        for _ in range(self.contact_updates):
+            x, lam_a, moved = update(lam_a, refine=refine)
+            rel = moved / max(float(np.max(np.abs(lam_a))), 1e-300)
+            if refine and rel <= self.contact_tol:
+                break
+            refine = refine or rel <= 10.0 * self.contact_tol
+        else:
+            return None, None, None
+        top = max(float(lam_a.max()), 0.0)
+        pulls = np.zeros(len(guess), dtype=bool)
+        pulls[a] = lam_a < -1e-8 * top  # nodes of the guess that pull on their body
+        w = wr * x[jr] + wz * x[jz] - cvals
+        scale = max(float(np.max(np.abs(cvals))), float(np.max(np.abs(x[jz]))), 1e-300)
+        enters = ~guess & (w < -1e-8 * scale)  # free nodes that would move into their body
+        if top == 0.0 or pulls.any() or enters.any():
+            return None, None, (guess & ~pulls) | enters
+        lam = np.zeros(len(guess))
+        lam[a] = np.maximum(lam_a, 0.0)
+        return x, lam, guess
 
     def advance(self, state: CellState, res: StepResult) -> CellState:
         """Move the surface and the mesh by one step.

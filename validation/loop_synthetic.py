@@ -78,6 +78,7 @@ def _one(task):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from inference.loop import (LEVEL_EFFECTS, SYNTHETIC_SIZES, candidate, run_loop, synthetic_aspiration,
                                 synthetic_indentation)
+    from oracle import __version__
     from oracle.effects import Effects
 
     kind, effect, seed, data_res, fit_res, disc, n_times, carry = task
@@ -110,7 +111,7 @@ def _one(task):
                heldout_rms_after=rep["after"]["errors_heldout"]["rms_std"], n_fe=rep["n_fe"],
                wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]},
                explained={c["effect"]: c.get("explained") for c in rep["candidates"]},
-               rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"))
+               rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"), oracle_version=__version__)
     if kind == "effect" and rep["chosen"] == effect:
         p = rep["after"]["params"][effect]
         out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
@@ -144,6 +145,7 @@ def reference(row, data_res, disc, n_times):
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from inference.loop import Forward, candidate, default_prior, fit, profile_interval, synthetic_aspiration
+    from oracle import __version__
     from oracle.effects import Effects
 
     t0 = time.perf_counter()
@@ -157,7 +159,7 @@ def reference(row, data_res, disc, n_times):
     m, lo, hi, _ = f.interval(name)
     out = dict(resolution=disc, estimate=float(m), lo95_laplace=max(float(lo), 0.0), hi95_laplace=float(hi),
                lo95=max(pr["lo"], 0.0), hi95=pr["hi"], covered=bool(max(pr["lo"], 0.0) <= truth <= pr["hi"]),
-               chi2_dof=f.chi2 / f.dof, n_fe=fine.n_fe, wall_s=time.perf_counter() - t0)
+               chi2_dof=f.chi2 / f.dof, n_fe=fine.n_fe, wall_s=time.perf_counter() - t0, oracle_version=__version__)
     print(f"reference {name} seed {row['seed']}: {m:.4g} [{out['lo95']:.4g}, {out['hi95']:.4g}] "
           f"({out['wall_s']:.0f} s)", flush=True)
     return out
@@ -315,6 +317,11 @@ def main():
                      f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
                      f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "
                      f"{ref} | {r['wall_s']:.0f} |")
+    versions = {}
+    for r in rows:
+        v = r.get("oracle_version", "not recorded (runs before 0.5.1)")
+        versions[v] = versions.get(v, 0) + 1
+    lines += ["", "Runs by oracle version: " + ", ".join(f"{v}: {n}" for v, n in sorted(versions.items())) + "."]
     write_outputs("loop_synthetic", dict(summary=summary, runs=rows), lines)
 
 
