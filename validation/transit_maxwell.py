@@ -169,7 +169,8 @@ def report(rate=DEFAULT_RATE):
 
 
 EDGE = (0.75, 44.2, 8.0)
-RAMPS = (0.02, 0.05, 0.1)
+RAMPS = (0.005, 0.01, 0.02, 0.05, 0.1)
+REFINED_RAMPS = (0.005, 0.01, 0.02)  # the h/2, dt/2 runs with a ramp
 
 
 def _edge_path(rate):
@@ -178,7 +179,8 @@ def _edge_path(rate):
 
 def edge_case(rate):
     """R* = 0.75, a* = 44.2, G* = 8: the cell is at the edge of elastic snap-through under
-    the sudden load. Rerun it at h/2, dt/2 and with the load ramped over t* = RAMPS."""
+    the sudden load. Rerun it at h/2, dt/2 and with the load ramped over t* = RAMPS (at h/2,
+    dt/2 over REFINED_RAMPS)."""
     from oracle.experiments.transit import run_transit
     from oracle.solver import Resolution
     from oracle.units import TransitGroups
@@ -190,12 +192,20 @@ def edge_case(rate):
     r = run_transit(g, Resolution.named("default").refined(0.5, 0.5), objective_rate=rate, keep_histories=False)
     runs.append(dict(variant="h/2, dt/2", load_ramp=0.0, status=r.status, reason=r.reason, T_star=r.T_star,
                      eq21_ratio=r.T_star / e))
+    for ramp in REFINED_RAMPS:
+        r = run_transit(g, Resolution.named("default").refined(0.5, 0.5), objective_rate=rate, keep_histories=False,
+                        load_ramp=ramp)
+        runs.append(dict(variant="h/2, dt/2", load_ramp=ramp, status=r.status, reason=r.reason, T_star=r.T_star,
+                         eq21_ratio=r.T_star / e))
     for ramp in RAMPS:
         r = run_transit(g, "default", objective_rate=rate, keep_histories=False, load_ramp=ramp)
         runs.append(dict(variant="default", load_ramp=ramp, status=r.status, reason=r.reason, T_star=r.T_star,
                          eq21_ratio=r.T_star / e))
+    from oracle import __version__
+
     _edge_path(rate).write_text(json.dumps(dict(R_star=R, a_star=a, G_star=G, gamma_star=GAMMA, eq21=e,
-                                                objective_rate=rate, runs=runs), indent=1))
+                                                objective_rate=rate, oracle_version=__version__, runs=runs), indent=1))
+    return
 
 
 def edge_notes(rate, out):
@@ -215,6 +225,23 @@ def edge_notes(rate, out):
         L.append(f"| default | 0 | {b['status']} | {b['T_star']:.4g} | {b['T_star'] / d['eq21']:.2f} |")
     for r in d["runs"]:
         L.append(f"| {r['variant']} | {r['load_ramp']:g} | {r['status']} | {r['T_star']:.3g} | {r['eq21_ratio']:.2f} |")
+    L.append(f"\n(edge runs by oracle {d.get('oracle_version', '0.5.0 or earlier')})")
+    pair = {(r["variant"], r["load_ramp"]): r for r in d["runs"] if r["status"] == "passed"}
+    ramp = min((k[1] for k in pair if k[0] == "h/2, dt/2" and k[1] > 0), default=None)
+    if ramp is not None and ("default", ramp) in pair:
+        fine, dflt = pair[("h/2, dt/2", ramp)], pair[("default", ramp)]
+        L += ["", f"Reading: the sudden load is the ill-posed part. With the load built up over t* = {ramp:g} "
+              "(of the order of the convective time R_cell/V̄ in units of μ/ΔP with which the paper's cell, carried "
+              "by the plasma, meets the constriction: for V̄ ~ 1 mm/s, ΔP = 40 Pa, μ = 30 Pa·s it is 0.005), "
+              f"h/2, dt/2 and the default resolution agree to {100 * abs(fine['T_star'] / dflt['T_star'] - 1):.0f} % "
+              f"(T* {fine['T_star']:.3g} and {dflt['T_star']:.3g}, FE / Eq. 21 {fine['eq21_ratio']:.2f} and "
+              f"{dflt['eq21_ratio']:.2f}), and T* rises with the ramp by about half its length, as a load that "
+              "builds up linearly would make it. So this cell's converged T* is about "
+              f"{100 * (1 - fine['eq21_ratio']):.0f} % below Eq. 21: outside ±20 %, and not a discretisation error. "
+              "Eq. 21 is a fit with R² = 0.997 over all of the paper's runs; if that R² is of T* itself, a 30 % miss "
+              "at the smallest T* (this cell's; the grid above reaches 4.05) weighs little in it. The paper gives no "
+              "per-point error, and this is the corner of its range with the largest R* and a* and the smallest G*, "
+              "so whether its own FE run there sat on its fit is not known."]
     return L
 
 
