@@ -871,7 +871,8 @@ def _correct_to(fe: Forward, f: Fit, prior: Prior, resolution: str, name: str, c
     parameter ``name`` by less than 0.1 of its sd, or after ``corrections`` corrected
     models. Without the acceptance test a first-order walk on FE runs (gradients from
     finite differences of two meshes) went 7.45 → 7.67 → 9.51 → 10.07 for a nucleus of 9.
-    Returns (corrected model, its fit under ``prior``, steps, converged, fine runs)."""
+    Returns (corrected model, its fit under ``prior``, steps, converged); the model's
+    ``n_fe`` counts the fine runs."""
     say = say or (lambda msg: None)
     fine = fe.at_resolution(resolution)
     names = fe.names
@@ -922,7 +923,7 @@ def _correct_to(fe: Forward, f: Fit, prior: Prior, resolution: str, name: str, c
         m_fit = fit(accepted_model, prior, x0=f.x, max_iter=max_iter)
     # the accepted model's fit without the trust box (its own fit; the profile walks it)
     g = fit(accepted_model, prior, x0=m_fit.x, max_iter=max_iter)
-    return replace(accepted_model, n_fe=fine.n_fe), g, steps, converged, fine.n_fe
+    return replace(accepted_model, n_fe=fine.n_fe), g, steps, converged
 
 
 def _corrected_summary(fe: Forward, f: Fit, base: Fit, refit: dict, alpha: float, moved_by_profile: bool = False,
@@ -1146,7 +1147,7 @@ def run_loop(data: Measurements, G: float | None = math.inf, prior: Prior | None
         else:
             # first-order corrected coarse models along a trust-region walk checked by the fine
             # χ² (_correct_to): cheap, but its profile is the coarse one plus a linear term
-            corrected, g, steps, converged, _ = _correct_to(fe, f, prior, disc["resolution"], best["effect"],
+            corrected, g, steps, converged = _correct_to(fe, f, prior, disc["resolution"], best["effect"],
                                                             corrections=corrections, max_iter=max_iter, say=say)
             chosen = (corrected, g)
             after = _corrected_summary(corrected, g, base, best, alpha)

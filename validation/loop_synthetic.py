@@ -57,6 +57,21 @@ def _thickening(mu, dP):
     return Thickening(1.0, math.inf, -0.3, mu / dP)
 
 
+def _aspiration_data(data_res, seed, n_times, **kw):
+    """The aspiration data of a row (L_p(t) at 40–320 Pa, 240 Pa held out, μ = MU): one
+    place for the design, so that ``--part reference`` remakes a row's data exactly."""
+    from inference.loop import synthetic_aspiration
+
+    return synthetic_aspiration(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times, **kw)
+
+
+def _effects(effect, truth):
+    from inference.loop import candidate
+    from oracle.effects import Effects
+
+    return candidate(effect).effects(truth, MU, R_CELL, Effects())
+
+
 def one(task):
     """One loop run; an exception is recorded with the task, never lost with the pool."""
     import traceback
@@ -76,20 +91,17 @@ def _one(task):
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from inference.loop import (LEVEL_EFFECTS, SYNTHETIC_SIZES, candidate, run_loop, synthetic_aspiration,
-                                synthetic_indentation)
+    from inference.loop import LEVEL_EFFECTS, SYNTHETIC_SIZES, run_loop, synthetic_indentation
     from oracle import __version__
-    from oracle.effects import Effects
 
     kind, effect, seed, data_res, fit_res, disc, n_times, carry = task
     t0 = time.perf_counter()
-    kw = dict(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times)
     loop_kw = dict(resolution=fit_res, discretisation=disc, carry_mode=carry)
     if kind == "effect" and effect in LEVEL_EFFECTS:
         # an effect across fMLP levels: indentation force curves at the three levels of
         # Table 1, the moduli fitted per level (the loop's base model is the paper's: λ shared)
         truth = SYNTHETIC_SIZES[effect]
-        data = synthetic_indentation(effects=candidate(effect).effects(truth, MU, R_CELL, Effects()),
+        data = synthetic_indentation(effects=_effects(effect, truth),
                                      resolution=data_res, seed=seed, n_per_stroke=INDENT_PER_STROKE, heldout_every=4,
                                      steps_per_stroke=INDENT_STEPS)
         # carried by correction: a refit and profile at the finer resolution would take hours of
@@ -97,11 +109,11 @@ def _one(task):
         loop_kw.update(G=None, indent_resolution=fit_res, indent_steps=INDENT_STEPS, carry_mode="correct")
     elif kind == "effect":
         truth = SYNTHETIC_SIZES[effect]
-        data = synthetic_aspiration(effects=candidate(effect).effects(truth, MU, R_CELL, Effects()), **kw)
+        data = _aspiration_data(data_res, seed, n_times, effects=_effects(effect, truth))
     elif kind == "control":
-        truth, data = None, synthetic_aspiration(**kw)
+        truth, data = None, _aspiration_data(data_res, seed, n_times)
     else:
-        truth, data = None, synthetic_aspiration(material=_thickening, label="thickening", **kw)
+        truth, data = None, _aspiration_data(data_res, seed, n_times, material=_thickening, label="thickening")
     rep = run_loop(data, **loop_kw)
     top = rep["candidates"][0]
     out = dict(kind=kind, effect=effect, truth=truth, seed=seed, flagged=rep["misfit"]["flagged"],
@@ -144,14 +156,12 @@ def reference(row, data_res, disc, n_times):
     import os
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from inference.loop import Forward, candidate, default_prior, fit, profile_interval, synthetic_aspiration
+    from inference.loop import Forward, default_prior, fit, profile_interval
     from oracle import __version__
-    from oracle.effects import Effects
 
     t0 = time.perf_counter()
     name, truth = row["effect"], row["truth"]
-    data = synthetic_aspiration(mu=MU, resolution=data_res, heldout=(240.0,), seed=row["seed"],
-                                n_times=n_times, effects=candidate(name).effects(truth, MU, R_CELL, Effects()))
+    data = _aspiration_data(data_res, row["seed"], n_times, effects=_effects(name, truth))
     fine = Forward(data, (name,), resolution=disc)
     prior = default_prior()
     f = fit(fine, prior, x0=np.array([math.log(MU), math.log(27e-6), truth]))
