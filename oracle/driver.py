@@ -184,7 +184,7 @@ def _try_step(solver: CellSolver, state: CellState, dt: float, cfl: float, prev_
             dt = dt * max(0.05, 0.8 * cfl / res.courant)
             continue
         if (prev_speed > 0 and res.max_speed > 50.0 * prev_speed and res.contact_nodes.any()
-                and not getattr(solver.material, "has_history", False)):
+                and not solver.material.has_history):
             # a legitimate acceleration is spread over many accepted steps; a jump
             # by 50x within one step while still in contact is a failed contact solve:
             # take a smaller step (losing the last contact frees the cell: that is

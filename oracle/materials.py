@@ -18,16 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bulk import BulkLaw, Material  # noqa: F401 (re-exported)
 from .units import ParameterError
 
 
 @dataclass(frozen=True)
-class Newtonian:
+class Newtonian(BulkLaw):
     """Incompressible Newtonian fluid of viscosity mu (scaled units inside the solver)."""
 
     mu: float
-
-    has_history = False
 
     def effective_viscosity(self, dt: float) -> float:
         return self.mu
@@ -113,7 +112,7 @@ def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = DEF
 
 
 @dataclass(frozen=True)
-class Maxwell:
+class Maxwell(BulkLaw):
     """Incompressible Maxwell body: τ + λ τ^□ = 2 μ D, λ = μ / G (paper Eq. 4 with an
     objective rate τ^□; Bathe et al. 2002). ``rate`` chooses it:
 
@@ -296,7 +295,7 @@ def equivalent_stress(tau: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Network:
+class Network(BulkLaw):
     """The cell's law (:class:`Maxwell` with μ, G; G = ∞ its Newtonian limit) in parallel
     with a transient elastic network of modulus ``G_n`` whose bonds break at the stress-
     dependent rate k (a stress-relaxing network in the sense of a pipette fit of
@@ -485,7 +484,7 @@ def shear_rate(grad: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ShearThinning:
+class ShearThinning(BulkLaw):
     """Shear-thinning (power-law) Maxwell cytoplasm (Tsai, Frank & Waugh 1993):
 
         μ(γ̇) = μ (γ̇_s / rate_ref)^(−b),   γ̇_s = √(γ̇² + rate_floor²),   λ(γ̇) = μ(γ̇) / G,
@@ -595,7 +594,7 @@ class DilationTension:
 
 
 @dataclass(frozen=True)
-class Compound:
+class Compound(BulkLaw):
     """A compound cell (Kan et al. 1998; Tran-Son-Tay et al. 1998): a nucleus of radius
     ``radius`` (scaled units), concentric with the resting cell, inside the cytoplasm;
     each phase a Maxwell body (:class:`Maxwell`, either objective rate) with its own μ

@@ -125,7 +125,7 @@ class MeshMotion:
         (docs/validation/transit_newtonian.md).
         """
         dt = res.dt
-        history = getattr(self.material, "has_history", False)
+        history = self.material.has_history
         lagrangian = history or self.res.mesh_motion == "lagrangian"
         new_curve = self._moved_chain(state, res, lagrangian)
         V_target = self._target_volume(state, res)
@@ -237,7 +237,7 @@ class MeshMotion:
         Raises :class:`oracle.mesh.MeshError` when even the new mesh is distorted (the
         driver then retries the step smaller)."""
         dt = res.dt
-        history = getattr(self.material, "has_history", False)
+        history = self.material.has_history
         mesh = None
         # (a cell with memory re-meshes, and transfers its stress, when its chain is
         # redistributed: the new surface nodes are no longer material points)

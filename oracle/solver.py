@@ -44,7 +44,7 @@ from scipy import sparse
 from skfem import BilinearForm
 
 from .fem import LinearSolveError, TaylorHood, reference
-from .materials import rate_of_deformation
+from .materials import Material, rate_of_deformation
 from .geometry import RigidBody
 from .contact import _solve_lcp
 from .errors import SolverError  # noqa: F401 (re-exported)
@@ -114,7 +114,7 @@ class CellSolver(MeshMotion):
 
     def __init__(
         self,
-        material,
+        material: Material,
         tension,
         bodies: list[RigidBody] | None = None,
         load: PressureLoad | None = None,
@@ -124,6 +124,9 @@ class CellSolver(MeshMotion):
     ):
         if not (film >= 0 and math.isfinite(film)):
             raise ValueError(f"film drag coefficient must be non-negative and finite, got {film!r}")
+        if not isinstance(material, Material):
+            raise TypeError(f"{type(material).__name__} is not a bulk law (oracle.materials.Material: derive from "
+                            "BulkLaw and set the flags it needs)")
         self.material = material
         # plasma lubrication film on the wetted (contact) surface: traction −film·u
         # (a Couette film μ_plasma/δ against a wall at rest; scaled units)
@@ -151,7 +154,7 @@ class CellSolver(MeshMotion):
         mesh = self.remesh(curve)
         mesh = self.remesh(mesh.curve)
         phase = markers = None
-        if getattr(self.material, "phase_dependent", False):
+        if self.material.phase_dependent:
             # the nucleus, concentric with the resting cell (its volume centroid on the axis)
             geo = mesh._cache.get("geo") or self.space(mesh).geometry(mesh.p, mesh.mid)
             mesh._cache["geo"] = geo
@@ -278,8 +281,8 @@ class CellSolver(MeshMotion):
         (Picard): assemble with μ from the last rate, solve, recompute μ from the new
         rate, until they agree to ``picard_tol`` in log μ (counted in
         ``picard_iterations``); the stress of the accepted iterate is the one it solved."""
-        if not getattr(self.material, "rate_dependent", False):
-            if getattr(self.material, "phase_dependent", False):
+        if not self.material.rate_dependent:
+            if self.material.phase_dependent:
                 return self._step(state, dt, self.material.coefficients(dt, None, state.phase))
             return self._step(state, dt, None)
         g = state.grad
@@ -300,12 +303,12 @@ class CellSolver(MeshMotion):
         stress convected, the system assembled, the contact conditions of the candidate
         nodes solved, and the step's velocity, pressure, contact forces, Courant number
         and (history laws) new stress collected. Scaled units; ``dt`` is the step."""
-        history = getattr(self.material, "has_history", False)
+        history = self.material.has_history
         tau_hat = self._convected_stress(state, dt) if history else None
         mu_eff = None
         if coef is None:
             pre = self.material.prestress(tau_hat, dt) if tau_hat is not None else None
-            if getattr(self.material, "stress_dependent", False):  # μ_eff per point from the old stress
+            if self.material.stress_dependent:  # μ_eff per point from the old stress
                 mu_eff = self.material.effective_viscosity(dt, tau_hat)
         else:
             mu_eff, beta = coef
@@ -444,7 +447,7 @@ class CellSolver(MeshMotion):
             np.einsum("iq,ie->eq", geo["N"], ur) / geo["r"],
         ], axis=-1)
         if tau_hat is None:
-            tau_hat = np.zeros(grad.shape[:-1] + (getattr(self.material, "stress_width", 4),))
+            tau_hat = np.zeros(grad.shape[:-1] + (self.material.stress_width,))
         elif self.res.convect == "post":
             # convect with the step's own deformation, after the solve
             tau_hat = self.material.convect(state.tau, grad, dt)
