@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import __version__
 from .errors import TransitError
 from .status import Status
 from .store import RunRecord, SampleStore, StoreError, compute_key
 from .units import ParameterError, TransitGroups
+from .experiments.protocol import CAMPAIGN_EXPERIMENTS, INDENT_BOX, TRANSIT_BOX, CampaignExperiment, campaign_experiment
 
 # the libraries whose versions can change a run's numbers: a remesh made by another gmsh
 # moves a default-resolution indentation stiffness by ~0.6 % (docs/validation/indent_table1.md)
@@ -58,22 +58,7 @@ def environment() -> dict:
             out[name] = "not installed"
     return out
 
-# default box of the shipped transit data sets (issue: sampling campaigns)
-TRANSIT_BOX = {
-    "inv_G_star": (0.0, 0.5),
-    "R_star": (0.5, 0.8),
-    "log_a_star": (math.log(1.0), math.log(50.0)),
-    "gamma_star": (0.05, 0.7),
-}
-
-# default box of the shipped indentation data sets: Table 1 has λV/R = 0.2125 and
-# γ/(GR) = 0.0057-0.042; the box spans a decade or more on each side of both
-INDENT_BOX = {
-    "log_lam_V_over_R": (math.log(0.02), math.log(3.0)),
-    "log_gamma_over_GR": (math.log(0.002), math.log(0.2)),
-}
-
-BOXES = {"transit": TRANSIT_BOX, "indent": INDENT_BOX}
+BOXES = {"transit": TRANSIT_BOX, "indent": INDENT_BOX}  # each experiment's CAMPAIGN.box
 
 # Dask settings for workers that run FE jobs (``dask.config.set(DASK_WORKER_CONFIG)`` before
 # starting a cluster; as YAML or DASK_* variables on a real one). Measured in
@@ -86,7 +71,7 @@ DASK_WORKER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
 }
-EXPERIMENTS = tuple(BOXES)
+EXPERIMENTS = CAMPAIGN_EXPERIMENTS
 
 
 def slurm_job_prologue() -> list[str]:
@@ -154,22 +139,14 @@ def csv_design(path: str, experiment: str = "transit") -> list[dict]:
     file, missing or conflicting columns, a non-number, a short row or a repeated point."""
     from .tables import read_table, refuse_duplicates
 
-    _check_experiment(experiment)
-    need = ("lam_V_over_R", "gamma_over_GR") if experiment == "indent" else ("R_star", "a_star", "gamma_star")
-    rows, _, header = read_table(path, need, CampaignError, "design (CSV)")
-    if experiment == "transit" and {"inv_G_star", "G_star"} <= set(header):
+    kind = _experiment(experiment)
+    rows, _, header = read_table(path, kind.columns, CampaignError, "design (CSV)")
+    if {"inv_G_star", "G_star"} <= set(header):
         raise CampaignError(f"{path}: give one of inv_G_star or G_star, not both")
     out = []
     for r in rows:
         try:
-            p = {k: float(r[k]) for k in need}
-            if experiment == "transit":
-                if r.get("inv_G_star"):
-                    p["inv_G_star"] = float(r["inv_G_star"])
-                elif r.get("G_star"):
-                    p["inv_G_star"] = 1.0 / float(r["G_star"])
-                else:
-                    p["inv_G_star"] = 0.0
+            p = kind.read_point(r)
         except (ValueError, ZeroDivisionError):
             raise CampaignError(f"{path}:{r['_line']}: not a number in {', '.join(f'{k}={r[k]!r}' for k in header)}") from None
         if not all(math.isfinite(v) for v in p.values()):
@@ -180,17 +157,23 @@ def csv_design(path: str, experiment: str = "transit") -> list[dict]:
     return out
 
 
+def _experiment(name: str) -> CampaignExperiment:
+    """The campaign view of experiment ``name``; CampaignError if campaigns cannot run it."""
+    try:
+        return campaign_experiment(name)
+    except KeyError:
+        raise CampaignError(f"unknown experiment {name!r} (choose {', '.join(EXPERIMENTS)})") from None
+
+
 def _check_experiment(experiment: str) -> None:
-    if experiment not in EXPERIMENTS:
-        raise CampaignError(f"unknown experiment {experiment!r} (choose {', '.join(EXPERIMENTS)})")
+    _experiment(experiment)
 
 
 def transit_groups(point: dict) -> TransitGroups:
-    inv = point.get("inv_G_star", 0.0)
-    if not (math.isfinite(inv) and inv >= 0):
-        raise ParameterError(f"1/G* must be >= 0, got {inv!r}")
-    G = math.inf if inv == 0 else 1.0 / inv
-    return TransitGroups(point["R_star"], point["a_star"], point["gamma_star"], G_star=G)
+    """The groups of a transit design point (``oracle.experiments.transit.point_groups``)."""
+    from .experiments.transit import point_groups
+
+    return point_groups(point)
 
 
 # --------------------------------------------------------------------------- jobs
@@ -204,79 +187,19 @@ class Job:
     key: str = ""
 
 
-def _objective_rate(point: dict) -> str:
-    from .materials import DEFAULT_RATE, check_rate
-
-    return check_rate(point.get("objective_rate", DEFAULT_RATE))
-
-
-def _transit_job(point: dict, resolution: str) -> Job:
-    from .experiments.transit import transit_inputs
-    from .solver import Resolution, run_settings
-
-    groups = transit_groups(point)  # validates
-    res = Resolution.resolve(resolution)
-    settings = run_settings(res.as_dict(), _objective_rate(point))
-    probe = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
-                      status=Status.FAILED, reason="probe", oracle_version=__version__, settings=settings,
-                      wall_s=0.0)
-    return Job("transit", dict(point), resolution, compute_key(probe))
-
-
-def _indent_job(point: dict, resolution: str) -> Job:
-    from .experiments.indent import effective_resolution, indent_inputs, protocol_from_groups
-    from .solver import run_settings
-
-    proto = protocol_from_groups(point["lam_V_over_R"], point["gamma_over_GR"])  # validates
-    settings = run_settings(effective_resolution(proto, resolution).as_dict(), _objective_rate(point))
-    probe = RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
-                      status=Status.FAILED, reason="probe", oracle_version=__version__, settings=settings, wall_s=0.0)
-    return Job("indent", dict(point), resolution, compute_key(probe))
-
-
 def make_job(point: dict, resolution: str, experiment: str = "transit") -> Job:
-    _check_experiment(experiment)
-    return (_indent_job if experiment == "indent" else _transit_job)(point, resolution)
-
-
-def _run_indent_job(job: Job) -> RunRecord:
-    from .experiments.indent import (effective_resolution, indent_inputs, indent_record, protocol_from_groups,
-                                     run_indent)
-    from .solver import run_settings
-
-    t0 = time.perf_counter()
-    proto = protocol_from_groups(job.point["lam_V_over_R"], job.point["gamma_over_GR"])
-    rate = _objective_rate(job.point)
-    try:
-        return indent_record(run_indent(proto, job.resolution, objective_rate=rate))
-    except Exception as exc:  # never drop a run: record why it failed
-        return RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
-                         status=Status.FAILED, reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                         oracle_version=__version__,
-                         settings=run_settings(effective_resolution(proto, job.resolution).as_dict(), rate),
-                         wall_s=time.perf_counter() - t0)
+    """The job of one design point, keyed by the record its run will have (the key is
+    computed before the run, so a campaign skips what its store holds). Raises
+    ParameterError / ValueError for a point outside the experiment's domain."""
+    kind = _experiment(experiment)
+    probe = kind.record(point, resolution, Status.FAILED, "probe")
+    return Job(experiment, dict(point), resolution, compute_key(probe))
 
 
 def failed_record(job: Job, reason: str, wall_s: float = 0.0) -> RunRecord:
     """The ``failed`` record of a job that produced no result (its worker died, ...), with
     the same inputs, settings and so the same key as the run would have had."""
-    from .solver import Resolution, run_settings
-
-    rate = _objective_rate(job.point)
-    reason = " ".join(str(reason).split())
-    if job.experiment == "indent":
-        from .experiments.indent import effective_resolution, indent_inputs, protocol_from_groups
-
-        proto = protocol_from_groups(job.point["lam_V_over_R"], job.point["gamma_over_GR"])
-        return RunRecord(experiment="indent", inputs=indent_inputs(proto), outputs={}, histories={},
-                         status=Status.FAILED, reason=reason, oracle_version=__version__,
-                         settings=run_settings(effective_resolution(proto, job.resolution).as_dict(), rate),
-                         wall_s=wall_s)
-    from .experiments.transit import transit_inputs
-
-    return RunRecord(experiment="transit", inputs=transit_inputs(transit_groups(job.point)), outputs={}, histories={},
-                     status=Status.FAILED, reason=reason, oracle_version=__version__,
-                     settings=run_settings(Resolution.resolve(job.resolution).as_dict(), rate), wall_s=wall_s)
+    return _experiment(job.experiment).failed_record(job.point, job.resolution, reason, wall_s)
 
 
 # --------------------------------------------------------------------------- orphan workers
@@ -308,24 +231,7 @@ def _pool_worker_init(parent_pid: int) -> None:
 
 def run_job(job: Job) -> RunRecord:
     """Run one job in a worker; an exception becomes a ``failed`` record with its reason."""
-    t0 = time.perf_counter()
-    _check_experiment(job.experiment)
-    if job.experiment == "indent":
-        return _run_indent_job(job)
-    from .experiments.transit import run_transit, transit_inputs, transit_record
-    from .solver import Resolution, run_settings
-
-    groups = transit_groups(job.point)
-    rate = _objective_rate(job.point)
-    try:
-        rec = transit_record(run_transit(groups, job.resolution, objective_rate=rate))
-    except Exception as exc:  # never drop a run: record why it failed
-        rec = RunRecord(experiment="transit", inputs=transit_inputs(groups), outputs={}, histories={},
-                        status=Status.FAILED, reason=f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                        oracle_version=__version__,
-                        settings=run_settings(Resolution.resolve(job.resolution).as_dict(), rate),
-                        wall_s=time.perf_counter() - t0)
-    return rec
+    return _experiment(job.experiment).run_recorded(job.point, job.resolution)
 
 
 # --------------------------------------------------------------------------- driver

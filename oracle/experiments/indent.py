@@ -38,6 +38,7 @@ from ..materials import DEFAULT_RATE, check_rate
 from ..solver import CellSolver, Decision, Resolution, SolverError, run_settings, simulate
 from ..status import Status
 from ..units import ParameterError
+from .protocol import INDENT_BOX, CampaignExperiment, objective_rate
 
 
 # below this λV/R_cell the Maxwell cell is Newtonian to within round-off (measured: the
@@ -301,3 +302,23 @@ def indent_record(result: IndentResult):
         status=result.status, reason=result.reason, oracle_version=result.oracle_version,
         settings=run_settings(result.resolution, result.objective_rate), wall_s=float(result.wall_s),
     )
+
+
+# -- the campaign's view (oracle.experiments.protocol) ------------------------------------
+
+def _point_protocol(point: dict) -> IndentProtocol:
+    return protocol_from_groups(point["lam_V_over_R"], point["gamma_over_GR"])
+
+
+def _campaign_settings(point: dict, resolution: str) -> dict:
+    return run_settings(effective_resolution(_point_protocol(point), resolution).as_dict(), objective_rate(point))
+
+
+def _campaign_run(point: dict, resolution: str):
+    return indent_record(run_indent(_point_protocol(point), resolution, objective_rate=objective_rate(point)))
+
+
+CAMPAIGN = CampaignExperiment("indent", INDENT_BOX, ("lam_V_over_R", "gamma_over_GR"),
+                              lambda row: {k: float(row[k]) for k in ("lam_V_over_R", "gamma_over_GR")},
+                              inputs=lambda point: indent_inputs(_point_protocol(point)),
+                              settings=_campaign_settings, run=_campaign_run)

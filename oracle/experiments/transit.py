@@ -40,6 +40,7 @@ from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, run_settings, simulate
 from ..status import Status
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
+from .protocol import TRANSIT_BOX, CampaignExperiment, objective_rate
 
 
 @dataclass
@@ -634,3 +635,35 @@ def transit_record(result: TransitResult):
         wall_s=float(result.wall_s),
     )
 
+
+
+# -- the campaign's view (oracle.experiments.protocol) ------------------------------------
+
+def point_groups(point: dict) -> TransitGroups:
+    """The groups of a campaign design point (``inv_G_star`` 0 or absent: Newtonian);
+    raises ParameterError for a negative or non-finite 1/G*."""
+    inv = point.get("inv_G_star", 0.0)
+    if not (math.isfinite(inv) and inv >= 0):
+        raise ParameterError(f"1/G* must be >= 0, got {inv!r}")
+    return TransitGroups(point["R_star"], point["a_star"], point["gamma_star"],
+                         G_star=math.inf if inv == 0 else 1.0 / inv)
+
+
+def _csv_point(row: dict) -> dict:
+    p = {k: float(row[k]) for k in ("R_star", "a_star", "gamma_star")}
+    p["inv_G_star"] = (float(row["inv_G_star"]) if row.get("inv_G_star")
+                       else 1.0 / float(row["G_star"]) if row.get("G_star") else 0.0)
+    return p
+
+
+def _campaign_settings(point: dict, resolution: str) -> dict:
+    return run_settings(Resolution.resolve(resolution).as_dict(), objective_rate(point))
+
+
+def _campaign_run(point: dict, resolution: str):
+    return transit_record(run_transit(point_groups(point), resolution, objective_rate=objective_rate(point)))
+
+
+CAMPAIGN = CampaignExperiment("transit", TRANSIT_BOX, ("R_star", "a_star", "gamma_star"), _csv_point,
+                              inputs=lambda point: transit_inputs(point_groups(point)), settings=_campaign_settings,
+                              run=_campaign_run)
