@@ -11,7 +11,11 @@ the paper's updated-Lagrangian Hencky formulation; ``--rate upper`` runs the
 upper-convected law (the default of oracle <= 0.4) into indent_table1_upper.*. The default
 page lists the upper-convected stiffness next to its own when that page exists.
 
-    python validation/indent_table1.py [--rate corotational|upper]
+    python -m validation.indent_table1 [--rate corotational|upper] [--check]
+
+``--check`` reruns the three Table 1 sets and compares their stiffness, hysteresis and peak
+force with the committed JSON (relative 1e-10: the same oracle on the same machine and
+library versions gives the same numbers); writes nothing, exits 1 on a difference.
 """
 
 from __future__ import annotations
@@ -108,9 +112,13 @@ def main():
     ap.add_argument("--render", action="store_true", help="rewrite the page from its JSON, without running")
     ap.add_argument("--step-scan-only", action="store_true",
                     help="rerun only the step-bound scan, keep the rest of the JSON, and rewrite the page")
+    ap.add_argument("--check", action="store_true",
+                    help="rerun the three sets and compare with the committed JSON to 1e-10; write nothing")
     args = ap.parse_args()
     rate = args.rate
     stem = "indent_table1" if rate == DEFAULT_RATE else f"indent_table1_{rate}"
+    if args.check:
+        return check(json.loads((ROOT / "docs" / "validation" / f"{stem}.json").read_text()), rate)
     upper = {}
     upper_page = ROOT / "docs" / "validation" / "indent_table1_upper.json"
     if rate != "upper" and upper_page.exists():
@@ -122,6 +130,22 @@ def main():
     else:
         out = compute(rate)
     render(out, rate, stem, upper)
+
+
+def check(committed: dict, rate: str, rtol: float = 1e-10) -> int:
+    """Rerun the Table 1 sets; 0 when every stiffness, hysteresis and peak force equals the
+    committed one to ``rtol``, else 1 (each difference printed)."""
+    bad = 0
+    for row in committed["rows"]:
+        s = run_indent(IndentProtocol(row["G_Pa"], row["mu_Pa_s"], GAMMA), "default", objective_rate=rate).summary()
+        for key, new in (("stiffness", s["stiffness_nN_per_um"]), ("hysteresis_nN_um", s["hysteresis"]),
+                         ("peak_force_nN", s["peak_force_nN"])):
+            rel = abs(new / row[key] - 1)
+            bad += rel > rtol
+            print(f"{row['fmlp_M']} M {key}: committed {row[key]!r}, now {new!r}, rel. diff {rel:.2e}"
+                  f"{'' if rel <= rtol else '  DIFFERS'}", flush=True)
+    print("identical to 1e-10" if not bad else f"{bad} numbers differ")
+    return int(bad > 0)
 
 
 def compute(rate):
@@ -234,4 +258,4 @@ def render(out, rate, stem, upper):
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
