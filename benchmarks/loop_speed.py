@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from validation._report import OUT, write_outputs
+from validation._report import write_outputs
 
 CHILD = """
 import json, sys, time
@@ -74,8 +74,9 @@ def main():
         lines.append(f"| {w} | {r['wall']:.0f} | {r['n_fe']} | {r['outcome']} | {r['chi2_dof']:.3g} | {eff} |")
     lines += ["", f"The reports agree between worker counts: {'yes' if same else 'NO'} (the fitted parameters and "
               "the verdict, compared exactly).", ""]
-    write_outputs("benchmark_loop", lines, dict(runs=runs, same=same, rows=len(data), data_s=t_data))
-    print((OUT / "benchmark_loop.md").read_text())
+    best = min(runs[w]["wall"] for w in ws)
+    lines += [f"Target: ≤ 600 s: {'PASS' if best <= 600 else 'FAIL'} (fastest {best:.0f} s).", ""]
+    write_outputs("benchmark_loop", dict(runs=runs, same=same, rows=len(data), data_s=t_data), lines)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ def test_demo_quick_end_to_end(tmp_path, capsys):
     stages = nb["loop"]["stages"]
     assert stages and stages[0]["model"] == [] and stages[0]["chi2_dof"] > 2.0
     assert {r["kind"] for r in nb["loop_rows"]} == {"mu_app", "threshold_dP"}
+    assert set(stages[0]["scores"]) == set(nb["loop_library"]) and len(nb["loop_library"]) == 3
     assert nb["stores"]["transit_train"] >= 300
     g0 = nb["calibration"]["levels"][0]["G_Pa"]["median"]
     assert 120 < g0 < 260  # Table 1 at 0 M: the paper's 185 Pa within the wide quick-chain band

@@ -87,8 +87,12 @@ class _Thickening(ShearThinning):
 def test_an_effect_outside_the_library_is_reported_as_unexplained():
     data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), n_times=N_T, seed=5, label="thickening",
                                 material=lambda mu, dP: _Thickening(1.0, math.inf, -0.3, mu / dP))
-    # one refit (the leading candidate's) is enough to show that none explains it
-    rep = run_loop(data, resolution="coarse", max_refits=1)
+    # the candidates nearest a thickening cytoplasm: its mirror (shear-thinning) and the two
+    # that slow the entry (a dissipative cortex, a lubrication film); one refit (the leading
+    # candidate's) is enough to show that none explains it. The whole library on such data
+    # is validation/loop_synthetic.py's out-of-library case.
+    lib = tuple(candidate(n) for n in ("shear_b", "cortex_rel", "film_rel"))
+    rep = run_loop(data, resolution="coarse", library=lib, max_refits=1)
     assert rep["misfit"]["flagged"]
     assert rep["chosen"] is None
     assert "no candidate" in rep["verdict"]

@@ -216,9 +216,6 @@ def test_cli_selects_the_viscous_plasma_and_reports_both_times(capsys, viscous_r
     assert out["T_star_paper"] > out["T_star"]  # the paper's timing adds the approach and the exit
 
 
-def test_inviscid_reduction_reports_the_paper_timing_equal_to_its_own():
-    from oracle.experiments.transit import run_transit
-    from oracle.units import TransitGroups
-
-    s = run_transit(TransitGroups(0.75, 2.19, 0.28), "coarse").summary()
+def test_inviscid_reduction_reports_the_paper_timing_equal_to_its_own(coarse_transit):
+    s = coarse_transit.summary()
     assert s["T_star_paper"] == s["T_star"] and list(s).index("T_star_paper") == list(s).index("T_star") + 1

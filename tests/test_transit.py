@@ -21,8 +21,10 @@ REF = dict(R=0.75, a=2.19, g=0.28, T_star=1.31915)
 
 
 @pytest.fixture(scope="module")
-def coarse_run():
-    return run_transit(TransitGroups(REF["R"], REF["a"], REF["g"]), "coarse")
+def coarse_run(coarse_transit):
+    assert (coarse_transit.groups.R_star, coarse_transit.groups.a_star, coarse_transit.groups.gamma_star) == (
+        REF["R"], REF["a"], REF["g"])
+    return coarse_transit  # tests/conftest.py: one run shared with the plasma tests
 
 
 def test_transit_passes_near_reference(coarse_run):

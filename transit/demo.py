@@ -9,7 +9,8 @@
 7. a Markdown report with the figures and a JSON of every number; its path is printed.
 
 ``quick`` (the CI's reduced size) shortens the chain, coarsens the figures and fits the
-loop to one stage without profiles; everything else is the same code path.
+loop to one stage without profiles over the three candidates that lead the whole
+library's trace of these rows (``QUICK_LIBRARY``); everything else is the same code path.
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from oracle.resources import shipped
+
+# the loop's candidates in a quick demo: the three that the whole library's first-stage
+# trace of these rows ranks first (χ² explained: cortex_rel 41.0, film_rel 40.7,
+# nucleus_rel 39.7; then network_rel 39.3, shear_b 35.8, dilation_K 0.7)
+QUICK_LIBRARY = ("cortex_rel", "film_rel", "nucleus_rel")
 
 SHIPPED_STORES = ("data/transit_train.h5", "data/transit_test.h5", "data/transit_learned.h5", "data/indent_train.h5",
                   "data/indent_test.h5")
@@ -53,7 +59,7 @@ class Progress:
 def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
     from inference.calibrate import calibrate
     from inference.data import tension_prior
-    from inference.loop import default_prior, read_measurements, run_loop, write_report
+    from inference.loop import LIBRARY, candidate, default_prior, read_measurements, run_loop, write_report
     from oracle.store import SampleStore
     from surrogate.indent import IndentEmulator
     from surrogate.transit import TransitEmulator
@@ -158,7 +164,10 @@ def run_demo(out="transit_demo", quick: bool = False, stream=None) -> dict:
     data = data.subset(np.isin(data.kind, ("mu_app", "threshold_dP")))
     tp = tension_prior(shipped("data/measured/cortical_tension.csv"))
     prior = default_prior(log_gamma=(math.log(tp["median"]), tp["log_sd"]))
-    rep = run_loop(data, G=math.inf, prior=prior, resolution="coarse", max_effects=1 if quick else 2,
+    library = tuple(candidate(n) for n in QUICK_LIBRARY) if quick else LIBRARY
+    numbers["loop_library"] = [c.name for c in library]
+    rep = run_loop(data, G=math.inf, prior=prior, library=library, resolution="coarse",
+                   max_effects=1 if quick else 2,
                    max_refits=1, profile=not quick, workers=1 if quick else min(2, os.cpu_count() or 1),
                    progress=pr.note).to_dict()
     write_report(rep, data, out / "loop")
@@ -207,6 +216,9 @@ def _markdown(nb: dict, figs: dict) -> str:
     lp = nb["loop"]
     L += ["## Closed loop (measured aspiration and entry thresholds)", "",
           f"Outcome **{lp['outcome']}**: {lp['verdict']}", "",
+          f"Candidates traced: {', '.join(nb['loop_library'])}"
+          + (" (quick: the three that lead the whole library's trace of these rows)." if nb["quick"] else "."),
+          "",
           "| stage | model | χ²/dof | held-out RMS (σ) | added | χ²/dof after | held-out RMS after |",
           "|---|---|---|---|---|---|---|"]
     f = lambda v: "—" if v is None else f"{v:.3g}"  # noqa: E731
