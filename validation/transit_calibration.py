@@ -50,7 +50,10 @@ SD_REL = 0.10
 # recovery: the paper's values (Bathe 2002: mu = G / 6 s, gamma = 31 pN/um)
 TRUTH = dict(G=(185.0, 625.0, 1350.0), lam=1.0 / 6.0, gamma=31e-6)
 # capillaries (R_cell, R_min, a in um; dP in Pa)
-REC_ROWS = ((4.0, 2.4, 8.0, 40.0), (4.0, 2.8, 40.0, 60.0), (4.0, 2.6, 16.0, 50.0), (4.0, 3.0, 20.0, 80.0))
+# chosen where the surrogate's p_snap < 0.02 at every level of the truth: a default-resolution
+# snap-through passes in ~1e-7 s, a time no transit measurement reports (the data files'
+# plausible range starts at 1 µs)
+REC_ROWS = ((4.0, 2.4, 8.0, 40.0), (4.0, 2.8, 40.0, 40.0), (4.0, 2.6, 16.0, 50.0), (4.0, 2.8, 20.0, 60.0))
 REC_T_MAX = 30.0
 SBC_ROWS = ((4.0, 2.4, 8.0, 40.0), (4.0, 2.8, 40.0, 60.0))
 SBC_T_MAX = 300.0
