@@ -72,8 +72,9 @@ def main():
         eff = "; ".join(f"{e['name']} {e['value']:.4g} [{e['ci95'][0]:.4g}, {e['ci95'][1]:.4g}]" if e["ci95"] else
                         f"{e['name']} {e['value']:.4g}" for e in r["effects"])
         lines.append(f"| {w} | {r['wall']:.0f} | {r['n_fe']} | {r['outcome']} | {r['chi2_dof']:.3g} | {eff} |")
-    lines += ["", f"The reports agree between worker counts: {'yes' if same else 'NO'} (the fitted parameters and "
-              "the verdict, compared exactly).", ""]
+    lines += ["", (f"The reports agree between worker counts: {'yes' if same else 'NO'} (the fitted parameters and "
+                   "the verdict, compared exactly)." if len(ws) > 1 else
+                   "One worker count only: run `--workers 1,2` to compare the reports."), ""]
     best = min(runs[w]["wall"] for w in ws)
     lines += [f"Target: ≤ 600 s: {'PASS' if best <= 600 else 'FAIL'} (fastest {best:.0f} s).", ""]
     write_outputs("benchmark_loop", dict(runs=runs, same=same, rows=len(data), data_s=t_data), lines)
