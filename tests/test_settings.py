@@ -50,9 +50,10 @@ def test_an_unknown_name_is_one_user_error(bad):
 
 def test_campaign_keys_of_each_preset_are_unchanged(monkeypatch):
     """The keys a campaign gives a design point at each preset (oracle 0.5.1)."""
+    import oracle
     import oracle.campaign as campaign
 
-    monkeypatch.setattr(campaign, "__version__", "0.5.1")
+    monkeypatch.setattr(oracle, "__version__", "0.5.1")  # the records' version (oracle.experiments.protocol)
     transit = dict(R_star=0.8, a_star=2.0, gamma_star=0.5, inv_G_star=0.0)
     indent = dict(lam_V_over_R=0.05, gamma_over_GR=0.1)
     keys = {(exp, n): campaign.make_job(p, n, exp).key
