@@ -165,10 +165,6 @@ def _experiment(name: str) -> CampaignExperiment:
         raise CampaignError(f"unknown experiment {name!r} (choose {', '.join(EXPERIMENTS)})") from None
 
 
-def _check_experiment(experiment: str) -> None:
-    _experiment(experiment)
-
-
 def transit_groups(point: dict) -> TransitGroups:
     """The groups of a transit design point (``oracle.experiments.transit.point_groups``)."""
     from .experiments.transit import point_groups
@@ -345,7 +341,7 @@ def run_campaign(points: list[dict], store: str, resolution: str = "default", wo
     """Run every point not yet in ``store`` (at most ``limit`` of them: a chunk of a long
     campaign); returns the summary. ``scheduler``: a Dask scheduler address or a
     ``distributed.Client`` (then ``workers`` is ignored)."""
-    _check_experiment(experiment)
+    _experiment(experiment)
     if not (isinstance(workers, int) and workers >= 1):
         raise CampaignError(f"workers must be a positive integer, got {workers!r}")
     try:

@@ -334,8 +334,6 @@ class Network(BulkLaw):
     rate: str = DEFAULT_RATE
 
     has_history = True
-    rate_dependent = False
-    phase_dependent = False
     stress_dependent = True
     stress_width = 8
 
@@ -625,7 +623,6 @@ class Compound(BulkLaw):
     rate: str = DEFAULT_RATE
 
     has_history = True
-    rate_dependent = False
     phase_dependent = True
 
     def __post_init__(self):

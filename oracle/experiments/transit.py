@@ -636,7 +636,6 @@ def transit_record(result: TransitResult):
     )
 
 
-
 # -- the campaign's view (oracle.experiments.protocol) ------------------------------------
 
 def point_groups(point: dict) -> TransitGroups:
