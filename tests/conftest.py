@@ -3,19 +3,31 @@
 * ``coarse_transit``: one coarse Newtonian transit of the reference cell (R* = 0.75,
   a* = 2.19, γ* = 0.28; inviscid plasma), run once per test process and shared by the
   transit and plasma tests that read it.
-* The FE tier runs first, then the slow tier, then the fast one: on two xdist workers the
-  minutes-long FE tests then start early instead of ending the run alone on one worker.
-  The order inside each tier is the files' own.
+* Order: the tests marked ``minutes(m)`` first, longest first, then the rest of the FE
+  tier, the slow tier and the fast one (each tier in its files' own order).
+* Dispatch: under xdist each worker holds at most two queued tests
+  (``--maxschedchunk 1`` unless given), so the short tests fill in behind the long ones
+  on whichever worker is free instead of being fixed to one worker at the start; on two
+  workers this is close to longest-first list scheduling and both workers end together
+  (``python -m benchmarks.suite`` measures the wall time).
 """
 
 import pytest
 
 
-def pytest_collection_modifyitems(config, items):
-    def tier(item):
-        return 0 if item.get_closest_marker("fe") else 1 if item.get_closest_marker("slow") else 2
+def pytest_configure(config):
+    if hasattr(config.option, "maxschedchunk") and config.option.maxschedchunk is None:
+        config.option.maxschedchunk = 1
 
-    items.sort(key=tier)  # stable: each tier keeps its collection order
+
+def pytest_collection_modifyitems(config, items):
+    def key(item):
+        m = item.get_closest_marker("minutes")
+        if m is not None:
+            return (0, -float(m.args[0]))
+        return (1 if item.get_closest_marker("fe") else 2 if item.get_closest_marker("slow") else 3, 0.0)
+
+    items.sort(key=key)  # stable: each tier keeps its collection order
 
 
 @pytest.fixture(scope="session")

@@ -31,6 +31,7 @@ def _effects(name, value):
     return candidate(name).effects(value, MU, R_CELL, Effects())
 
 
+@pytest.mark.minutes(3.5)
 def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
     # (the effects that act across fMLP levels need indentation data at several levels:
@@ -84,8 +85,12 @@ class _Thickening(ShearThinning):
         pass
 
 
+@pytest.mark.minutes(1.5)
 def test_an_effect_outside_the_library_is_reported_as_unexplained():
-    data = synthetic_aspiration(mu=MU, resolution="coarse", heldout=(240.0,), n_times=N_T, seed=5, label="thickening",
+    # three fitted pressures (the lowest, the highest, one between) show the thickening: base
+    # χ²/dof 16.9, the best single refit (film) 16.7, seed 5
+    data = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(40.0, 160.0, 320.0), heldout=(240.0,),
+                                n_times=N_T, seed=5, label="thickening",
                                 material=lambda mu, dP: _Thickening(1.0, math.inf, -0.3, mu / dP))
     # the candidates nearest a thickening cytoplasm: its mirror (shear-thinning) and the two
     # that slow the entry (a dissipative cortex, a lubrication film); one refit (the leading
@@ -338,6 +343,7 @@ def test_synthetic_aspiration_with_two_pipettes():
 INDENT_STEPS = 40
 
 
+@pytest.mark.minutes(1.0)
 def test_the_loop_traces_a_relaxation_time_rising_with_fmlp():
     """Force curves of cells at 0 and 1e-6 M fMLP whose relaxation time rises with the
     level (λ ∝ (1 + c/1 nM)^β, β = 0.15: 2.8× at 1e-6 M), the moduli fitted per level: the
