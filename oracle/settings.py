@@ -53,8 +53,14 @@ class Resolution:
     # ("normal", the 0.2 oracle's Newtonian path; first order in h at the contact edge,
     # docs/validation/transit_newtonian_discussion.md)
     mesh_motion: str = "lagrangian"
+    # how a remesh reads the old mesh's fields at the new quadrature points: on each old
+    # element's straight triangle ("straight"), or through the inverse of its curved P2
+    # map ("curved": a field quadratic per element is carried exactly up to the surface)
+    remesh_transfer: str = "straight"
 
     def __post_init__(self):
+        if self.remesh_transfer not in ("straight", "curved"):
+            raise ValueError(f"remesh_transfer must be 'straight' or 'curved', got {self.remesh_transfer!r}")
         if self.mesh_motion not in ("lagrangian", "normal"):
             raise ValueError(f"mesh_motion must be 'lagrangian' or 'normal', got {self.mesh_motion!r}")
         if self.convect not in ("post", "lagged"):
@@ -94,7 +100,7 @@ class Resolution:
         return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
-_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio")
+_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer")
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:

@@ -50,7 +50,7 @@ from .contact import _solve_lcp
 from .errors import SolverError  # noqa: F401 (re-exported)
 from .driver import DEFAULT_WALL_BUDGET, Decision, RunLog, record, simulate, _simulate  # noqa: F401 (re-exported)
 from .settings import Resolution, run_settings  # noqa: F401 (re-exported)
-from .transfer import _locate, _p2_basis, _quad_to_p2, _signed_depth, _whole_elements
+from .transfer import _locate, _p2_basis, curved_elements, _quad_to_p2, _signed_depth, _whole_elements
 from .mesh import CellMesh, ChainCurve, MeshError, check_simple, distribute, mesh_from_curve, repair_folds, spline_mids  # noqa: F401 (re-exported)
 from .motion import MeshMotion, _chain_node_points, node_normals
 from .state import CellState, PressureLoad, StepInfo, StepResult  # noqa: F401 (re-exported)
@@ -618,8 +618,9 @@ class CellSolver(MeshMotion):
         from the (moved) old mesh to a new triangulation. In each old element the six quadrature values
         define a unique quadratic (the degree-4 rule has six points), which is evaluated
         at the new quadrature points that element contains (point location on the old
-        straight triangles; a point just outside, near the curved surface, takes the
-        nearest element's value at its clipped position). No smoothing across elements:
+        straight triangles, or with ``Resolution.remesh_transfer = "curved"`` on the
+        curved elements through the inverse of their P2 map; a point just outside takes
+        the nearest element's value at its clipped position). No smoothing across elements:
         a field that is quadratic per element is carried exactly. Counted in
         ``n_transfers``."""
         self.n_transfers += 1
@@ -632,7 +633,12 @@ class CellSolver(MeshMotion):
         geo_new = new._cache.get("geo") or th_new.geometry(new.p, new.mid)
         xq = self._quadrature_points(new, geo_new)  # (2, ne', nq)
         pts = xq.reshape(2, -1)
-        lam, tri = _locate(p_old, old.t, pts)
+        nodes = None
+        if self.res.remesh_transfer == "curved":
+            th_old = self.space(old)
+            X6 = th_old.node_coordinates(p_old, old.mid + res.dt * res.u_nodes[:, 1::2])[:, th_old.enodes]
+            nodes = (X6, curved_elements(X6))
+        lam, tri = _locate(p_old, old.t, pts, nodes)
         phi = _p2_basis(lam[1], lam[2])  # (6, m) at the reference coordinates
         out = np.einsum("km,mkc->mc", phi, coef[tri])
         out = out.reshape(xq.shape[1], xq.shape[2], -1)

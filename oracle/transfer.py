@@ -44,14 +44,22 @@ def _whole_elements(phase_q: np.ndarray, W: np.ndarray, fraction: float = float(
     return np.repeat(out[:, None], W.shape[1], axis=1)
 
 
+def _p2_shape(xi: np.ndarray, eta: np.ndarray):
+    """The P2 basis on the reference triangle in :func:`_p2_basis`'s order and its
+    derivatives in ξ and η: three arrays (6, ...)."""
+    L0 = 1.0 - xi - eta
+    z = np.zeros_like(xi)
+    phi = np.stack([L0 * (2 * L0 - 1), xi * (2 * xi - 1), eta * (2 * eta - 1), 4 * L0 * xi, 4 * xi * eta,
+                    4 * L0 * eta])
+    dxi = np.stack([1 - 4 * L0, 4 * xi - 1, z, 4 * (L0 - xi), 4 * eta, -4 * eta])
+    deta = np.stack([1 - 4 * L0, z, 4 * eta - 1, -4 * xi, 4 * xi, 4 * (L0 - eta)])
+    return phi, dxi, deta
+
+
 def _p2_basis(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """scikit-fem's ElementTriP2 basis (vertices, then edges 0-1, 1-2, 0-2) at reference
     points: (6, m)."""
-    from skfem import ElementTriP2
-
-    X = np.stack([np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)])
-    e = ElementTriP2()
-    return np.array([e.lbasis(X, i)[0] for i in range(6)])
+    return _p2_shape(np.asarray(xi, dtype=float), np.asarray(eta, dtype=float))[0]
 
 
 _Q2P = None
@@ -68,10 +76,46 @@ def _quad_to_p2() -> np.ndarray:
     return _Q2P
 
 
-def _locate(p: np.ndarray, t: np.ndarray, pts: np.ndarray):
+def curved_elements(X: np.ndarray) -> np.ndarray:
+    """Mask (ne,) of the elements of six-node coordinates ``X`` (2, 6, ne) (vertices, then
+    the mid nodes of edges 0-1, 1-2, 0-2) with a mid node off its chord."""
+    chord = 0.5 * (X[:, [0, 1, 0]] + X[:, [1, 2, 2]])
+    size = np.abs(X[:, :3]).max(axis=(0, 1)) + 1e-300
+    return np.abs(X[:, 3:] - chord).max(axis=(0, 1)) > 1e-12 * size
+
+
+def _inverse_p2(X: np.ndarray, pts: np.ndarray, lam0: np.ndarray, iters: int = 12) -> np.ndarray:
+    """Reference coordinates of points ``pts`` (2, m) in curved P2 elements of nodes
+    ``X`` (2, 6, m), by Newton's method on the element map from the straight triangle's
+    barycentric coordinates ``lam0`` (3, m). Returns barycentric coordinates (3, m);
+    NaN where Newton does not converge (a point far outside its element)."""
+    xi, eta = lam0[1].copy(), lam0[2].copy()
+    scale = np.hypot(*(X[:, 1] - X[:, 0]))
+    ok = np.ones(pts.shape[1], dtype=bool)
+    for _ in range(iters):
+        phi, dxi, deta = _p2_shape(xi, eta)
+        r = np.einsum("dkm,km->dm", X, phi) - pts
+        J = np.stack([np.einsum("dkm,km->dm", X, dxi), np.einsum("dkm,km->dm", X, deta)], axis=1)  # (2, 2, m)
+        det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+        ok &= np.abs(det) > 1e-14 * scale**2
+        det = np.where(ok, det, 1.0)
+        dxi_ = (J[1, 1] * r[0] - J[0, 1] * r[1]) / det
+        deta_ = (-J[1, 0] * r[0] + J[0, 0] * r[1]) / det
+        xi = np.clip(xi - dxi_, -1.0, 2.0)
+        eta = np.clip(eta - deta_, -1.0, 2.0)
+    phi = _p2_shape(xi, eta)[0]
+    ok &= np.hypot(*(np.einsum("dkm,km->dm", X, phi) - pts)) <= 1e-10 * scale
+    lam = np.stack([1.0 - xi - eta, xi, eta])
+    return np.where(ok[None], lam, np.nan)
+
+
+def _locate(p: np.ndarray, t: np.ndarray, pts: np.ndarray, nodes: tuple | None = None):
     """Barycentric coordinates (3, m) and containing triangle (m,) of points in a
     triangulation; a point outside every triangle gets the triangle with the nearest
-    centroid among a few candidates, with its coordinates clipped to it."""
+    centroid among a few candidates, with its coordinates clipped to it. With ``nodes``
+    (the six-node coordinates (2, 6, ne) and :func:`curved_elements`' mask), a curved element's coordinates are the inverse of its
+    P2 map rather than of its straight triangle, so a field on the curved elements is
+    read where it lives."""
     from scipy.spatial import cKDTree
 
     cen = p[:, t].mean(axis=1)  # (2, ne)
@@ -92,6 +136,13 @@ def _locate(p: np.ndarray, t: np.ndarray, pts: np.ndarray):
         l1 = ((pts[0] - A[0]) * (C[1] - A[1]) - (pts[1] - A[1]) * (C[0] - A[0])) / det
         l2 = ((B[0] - A[0]) * (pts[1] - A[1]) - (B[1] - A[1]) * (pts[0] - A[0])) / det
         lam = np.stack([1.0 - l1 - l2, l1, l2])
+        if nodes is not None:
+            X, curved = nodes
+            cv = np.flatnonzero(curved[e])
+            if len(cv):
+                lc = _inverse_p2(X[:, :, e[cv]], pts[:, cv], lam[:, cv])
+                good = np.isfinite(lc[0])
+                lam[:, cv[good]] = lc[:, good]
         score = lam.min(axis=0)  # >= 0 inside
         better = score > best_score
         best_score = np.where(better, score, best_score)

@@ -19,9 +19,9 @@ Cases:
   fitted per level;
 * ``network``: aspiration of a cell with a transient network, G_n/(μ k0) = 1 (k0 = 0.62 s⁻¹,
   α = 0.0026 Pa⁻¹);
-* pairs ``shear+dilation``, ``cortex+nucleus``, ``network+dilation`` (the oracle's network does
-  not combine with shear-thinning): aspiration at two pipette radii (2.0 and 1.5 µm) so that the pair's
-  signatures differ;
+* pairs ``shear+dilation``, ``cortex+nucleus``, ``cortex+shear``, ``network+dilation`` (the
+  oracle's network does not combine with shear-thinning): aspiration at two pipette radii (2.0
+  and 1.5 µm) so that the pair's signatures differ;
 * ``joint``: one cell with tension dilation K = 20 seen by five kinds: L_p(t) at 60 and 200 Pa,
   μ_app at 300 Pa, entry thresholds at two pipette radii, a recovery time and two transit
   times.
@@ -131,6 +131,7 @@ def cases() -> dict:
                                                                           carry_mode="correct")),
         "shear+dilation": ({"shear_b": 0.3, "dilation_K": 30.0}, "two_pipettes", {}),
         "cortex+nucleus": ({"cortex_rel": 30.0, "nucleus_rel": 9.0}, "two_pipettes", {}),
+        "cortex+shear": ({"cortex_rel": 30.0, "shear_b": 0.3}, "two_pipettes", {}),
         "+".join(n.split("_")[0] for n in third): ({third[0]: 10.0 if third[0] == "film_rel" else 1.0,
                                                      third[1]: 0.3 if third[1] == "shear_b" else 30.0},
                                                     "two_pipettes", {}),
