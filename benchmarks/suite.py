@@ -44,8 +44,9 @@ def run_tier(name: str) -> dict:
     lines = proc.stdout.splitlines()
     summary = next((ln for ln in reversed(lines) if re.search(r"\d+ (passed|failed)", ln)), "")
     slow = [ln.strip() for ln in lines if re.match(r"\s*\d+\.\d+s (call|setup|teardown)\s", ln)]
+    failed = [ln.strip() for ln in lines if ln.startswith(("FAILED ", "ERROR "))]
     return dict(tier=name, command=" ".join(["python", *cmd[1:]]), wall_s=wall, returncode=proc.returncode,
-                summary=summary.strip("= "), slowest=slow[:25], target_s=TARGET_S[name],
+                summary=summary.strip("= "), slowest=slow[:25], failed=failed, target_s=TARGET_S[name],
                 meets=bool(proc.returncode == 0 and wall <= TARGET_S[name]))
 
 
@@ -67,6 +68,8 @@ def main():
                  f"{'; an earlier run, kept' if r.get('kept') else ''}) | ≤ {r['target_s']:.0f} s "
                  f"| {'PASS' if r['meets'] else 'FAIL'} |")
     for r in res:
+        if r.get("failed"):
+            L += ["", f"Failed ({r['tier']}):", "", "```", *r["failed"], "```"]
         if r["slowest"]:
             L += ["", f"Slowest tests ({r['tier']}):", "", "```", *r["slowest"], "```"]
     write_outputs("benchmark_suite", dict(tiers=res), L)

@@ -58,8 +58,13 @@ def _p2_shape(xi: np.ndarray, eta: np.ndarray):
 
 def _p2_basis(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """scikit-fem's ElementTriP2 basis (vertices, then edges 0-1, 1-2, 0-2) at reference
-    points: (6, m)."""
-    return _p2_shape(np.asarray(xi, dtype=float), np.asarray(eta, dtype=float))[0]
+    points: (6, m). (Evaluated by scikit-fem itself: the default transfer's numbers are
+    those of the stored runs to the bit.)"""
+    from skfem import ElementTriP2
+
+    X = np.stack([np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)])
+    e = ElementTriP2()
+    return np.array([e.lbasis(X, i)[0] for i in range(6)])
 
 
 _Q2P = None

@@ -97,6 +97,8 @@ def test_ale_move_is_exact_for_a_uniform_dilation(setup):
     c = m.curve
     from oracle.mesh import ChainCurve
 
+    s.space(m)  # the topology's space, built here whatever ran before on this worker
+
     moved = m.moved(ChainCurve(1.05 * c.X, 1.05 * c.M))
     np.testing.assert_allclose(moved.p, 1.05 * m.p, atol=1e-12)
     assert np.all(moved.p[0, m.axis_vertices] == 0.0)
