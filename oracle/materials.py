@@ -8,17 +8,21 @@ extra stress of the step (a body prestress) and, after the step, the new stress.
 Axisymmetric stress tensors are stored as arrays whose last axis holds the four
 components (rr, zz, rz, θθ); velocity gradients likewise as (∂r u_r, ∂z u_r, ∂r u_z,
 ∂z u_z, u_r / r) in the last axis (``grad`` arrays of five). A law's stress history has
-``stress_width`` components per point (4; :class:`Network`, two branches: 8).
+``stress_width`` components per point (4; :class:`Network`, two branches: 8). The step
+kinematics (push-forward, objective rates, time schemes) are in :mod:`oracle.kinematics`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .bulk import BulkLaw, Material  # noqa: F401 (re-exported)
+from .kinematics import (DEFAULT_RATE, RATES, SCHEMES, check_rate, convect_stress,  # noqa: F401 (re-exported)
+                         push_forward, rate_of_deformation, step_deformation, step_deformation_midpoint,
+                         step_rotation)
 from .units import ParameterError
 
 
@@ -33,82 +37,6 @@ class Newtonian(BulkLaw):
 
     def scaled(self, mu_ref: float) -> "Newtonian":
         return Newtonian(self.mu / mu_ref)
-
-
-def push_forward(tau: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """F τ Fᵀ for axisymmetric tensors: ``tau`` (..., 4) as (rr, zz, rz, θθ), ``F``
-    (..., 5) as (F_rr, F_rz, F_zr, F_zz, F_θθ)."""
-    a, b, c, d, e = (F[..., k] for k in range(5))
-    trr, tzz, trz, ttt = (tau[..., k] for k in range(4))
-    # [[a b],[c d]] [[trr trz],[trz tzz]] [[a c],[b d]]
-    m00 = a * trr + b * trz
-    m01 = a * trz + b * tzz
-    m10 = c * trr + d * trz
-    m11 = c * trz + d * tzz
-    out = np.empty_like(tau)
-    out[..., 0] = m00 * a + m01 * b
-    out[..., 1] = m10 * c + m11 * d
-    out[..., 2] = m00 * c + m01 * d
-    out[..., 3] = e * e * ttt
-    return out
-
-
-def rate_of_deformation(grad: np.ndarray) -> np.ndarray:
-    """D = sym(∇u) as (rr, zz, rz, θθ) from a velocity gradient (..., 5)."""
-    out = np.empty(grad.shape[:-1] + (4,))
-    out[..., 0] = grad[..., 0]
-    out[..., 1] = grad[..., 3]
-    out[..., 2] = 0.5 * (grad[..., 1] + grad[..., 2])
-    out[..., 3] = grad[..., 4]
-    return out
-
-
-def step_deformation(grad: np.ndarray, dt: float) -> np.ndarray:
-    """Deformation gradient of one step, I + dt ∇u, as (F_rr, F_rz, F_zr, F_zz, F_θθ)."""
-    F = dt * np.asarray(grad, dtype=float)
-    F[..., 0] += 1.0
-    F[..., 3] += 1.0
-    F[..., 4] += 1.0
-    return F
-
-
-def step_rotation(grad: np.ndarray, dt: float) -> np.ndarray:
-    """Rotation of one step from the spin W = skew(∇u), in the layout of
-    :func:`step_deformation`: the Hughes–Winget midpoint rotation
-    R = (I − dt W/2)⁻¹ (I + dt W/2), exactly orthogonal, R = I + dt W + O(dt²). In the
-    meridian plane W has the single component w = (∂z u_r − ∂r u_z)/2; the hoop direction
-    does not rotate."""
-    g = np.asarray(grad, dtype=float)
-    s = 0.25 * dt * (g[..., 1] - g[..., 2])  # dt w / 2
-    den = 1.0 + s * s
-    R = np.empty(g.shape)
-    R[..., 0] = (1.0 - s * s) / den
-    R[..., 1] = 2.0 * s / den
-    R[..., 2] = -2.0 * s / den
-    R[..., 3] = R[..., 0]
-    R[..., 4] = 1.0
-    return R
-
-
-RATES = ("upper", "corotational")
-# the oracle's default since 0.5.0: the paper's formulation (stores of oracle <= 0.4 are "upper")
-DEFAULT_RATE = "corotational"
-
-
-def check_rate(rate: str) -> str:
-    """``rate`` if it names an objective rate, else a ParameterError (a ValueError)."""
-    if rate not in RATES:
-        raise ParameterError(f"objective rate (objective_rate) must be one of {RATES}, got {rate!r}")
-    return rate
-
-
-def convect_stress(tau: np.ndarray, grad: np.ndarray, dt: float, rate: str = DEFAULT_RATE) -> np.ndarray:
-    """The old stress carried through one step by the objective rate of the law:
-    ``upper`` (upper-convected, τ^∇): F τ Fᵀ with F = I + dt ∇u; ``corotational``
-    (Jaumann, τ°): R τ Rᵀ with the step's rotation (:func:`step_rotation`)."""
-    if check_rate(rate) == "upper":
-        return push_forward(tau, step_deformation(grad, dt))
-    return push_forward(tau, step_rotation(grad, dt))
 
 
 @dataclass(frozen=True)
@@ -142,20 +70,34 @@ class Maxwell(BulkLaw):
     error this adds vanishes with dt like the backward-Euler error itself. With the
     corotational rate F τ_n Fᵀ becomes R τ_n Rᵀ (the step's rotation) and the elastic limit
     is τ_{n+1} = R τ_n Rᵀ + 2 G dt D (hypoelastic).
+
+    ``scheme = "exponential"``: the law's exact solution over a step of constant velocity
+    gradient (the step's mean, as a step's solved velocity is),
+
+        τ_{n+1} = E F τ_n Fᵀ + 2 μ (1 − E) F_½ D F_½ᵀ,   E = exp(−dt/λ),
+
+    with the Cayley map F of the step (upper; the rotation R for corotational) and F_½
+    that of the half step: second order in dt (the half-step push places the source at
+    the step's weighted middle), exact relaxation at any dt/λ, and the same limits as
+    backward Euler (G → ∞ Newtonian, μ → ∞ the elastic increment). μ_eff = μ (1 − E),
+    β = E. docs/validation/maxwell_homogeneous.md measures the order of both schemes.
     """
 
     mu: float
     G: float
     rate: str = DEFAULT_RATE
+    scheme: str = "euler"
 
     has_history = True
 
     def __post_init__(self):
         check_rate(self.rate)
+        if self.scheme not in SCHEMES:
+            raise ParameterError(f"Maxwell time scheme must be one of {SCHEMES}, got {self.scheme!r}")
 
     def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
         """The old stress carried through a step of velocity gradient ``grad``."""
-        return convect_stress(tau, grad, dt, self.rate)
+        return convect_stress(tau, grad, dt, self.rate, midpoint=self.scheme == "exponential")
 
     @property
     def relaxation_time(self) -> float:
@@ -167,15 +109,20 @@ class Maxwell(BulkLaw):
         if not math.isfinite(self.mu):
             return self.G * dt
         lam = self.mu / self.G
+        if self.scheme == "exponential":
+            return -self.mu * math.expm1(-dt / lam)
         return self.mu * dt / (lam + dt)
 
     def memory(self, dt: float) -> float:
-        """β = λ / (λ + dt): the share of the convected old stress kept over a step."""
+        """β = λ / (λ + dt) (``exponential``: exp(−dt/λ)): the share of the convected old
+        stress kept over a step."""
         if not math.isfinite(self.G):
             return 0.0
         if not math.isfinite(self.mu):
             return 1.0
         lam = self.mu / self.G
+        if self.scheme == "exponential":
+            return math.exp(-dt / lam)
         return lam / (lam + dt)
 
     def prestress(self, tau_pushed: np.ndarray, dt: float) -> np.ndarray:
@@ -184,18 +131,39 @@ class Maxwell(BulkLaw):
 
     def stress(self, grad: np.ndarray, tau_pushed: np.ndarray, dt: float) -> np.ndarray:
         """τ_{n+1} from the step's velocity gradient and the pushed-forward old stress."""
-        return 2.0 * self.effective_viscosity(dt) * rate_of_deformation(grad) + self.prestress(tau_pushed, dt)
+        D = rate_of_deformation(grad)
+        if self.scheme == "exponential":
+            D = convect_stress(D, grad, 0.5 * dt, self.rate, midpoint=True)
+        return 2.0 * self.effective_viscosity(dt) * D + self.prestress(tau_pushed, dt)
 
     def scaled(self, stress_ref: float, time_ref: float) -> "Maxwell":
         """Scaled units: stresses / stress_ref, times / time_ref (μ / (stress_ref time_ref))."""
-        return Maxwell(self.mu / (stress_ref * time_ref), self.G / stress_ref, self.rate)
+        return Maxwell(self.mu / (stress_ref * time_ref), self.G / stress_ref, self.rate, self.scheme)
+
+
+def with_time_scheme(material, scheme: str):
+    """``material`` integrated in time by ``scheme`` (:data:`SCHEMES`): a :class:`Maxwell`
+    law with that scheme; a law without history as it is. Raises ParameterError for
+    another law with history under a scheme other than ``"euler"`` (the exponential update
+    is the Maxwell law's only)."""
+    if scheme not in SCHEMES:
+        raise ParameterError(f"time scheme must be one of {SCHEMES}, got {scheme!r}")
+    if isinstance(material, Maxwell):
+        return material if material.scheme == scheme else replace(material, scheme=scheme)
+    if scheme != "euler" and material.has_history:
+        raise ParameterError(f"the {scheme} time scheme is implemented for the Maxwell law only, "
+                             f"not for {type(material).__name__}")
+    return material
 
 
 def integrate_homogeneous(law: Maxwell, grad_of_t, t_end: float, dt: float, tau0=None):
     """Stress history of a material point under a prescribed homogeneous velocity
     gradient ``grad_of_t(t)`` (5,), with the same update as the FE solver: at each step
     the old stress is carried through the step (:meth:`Maxwell.convect`: F τ Fᵀ with
-    F = I + dt ∇u, or R τ Rᵀ) and combined by :meth:`Maxwell.stress`.
+    F = I + dt ∇u, or R τ Rᵀ) and combined by :meth:`Maxwell.stress`. The step's
+    gradient is the one at its end (backward Euler), or at its middle for a law of
+    ``scheme = "exponential"`` (the step's mean to second order: a step's solved
+    velocity is its mean).
     Returns (t (n+1,), tau (n+1, w)): w = ``law.stress_width`` history components
     (4 for a Maxwell body, 8 for :class:`Network`)."""
     n = int(round(t_end / dt))
@@ -203,8 +171,9 @@ def integrate_homogeneous(law: Maxwell, grad_of_t, t_end: float, dt: float, tau0
     tau = np.zeros((n + 1, getattr(law, "stress_width", 4)))
     if tau0 is not None:
         tau[0] = tau0
+    at = 0.5 if getattr(law, "scheme", "euler") == "exponential" else 1.0
     for k in range(n):
-        g = np.asarray(grad_of_t(t[k] + dt), dtype=float)  # backward Euler: end-of-step rate
+        g = np.asarray(grad_of_t(t[k] + at * dt), dtype=float)
         tau[k + 1] = law.stress(g, law.convect(tau[k], g, dt), dt)
     return t, tau
 

@@ -57,8 +57,13 @@ class Resolution:
     # element's straight triangle ("straight"), or through the inverse of its curved P2
     # map ("curved": a field quadratic per element is carried exactly up to the surface)
     remesh_transfer: str = "straight"
+    # the Maxwell law's time integration (oracle.materials.SCHEMES): backward Euler, or
+    # the second-order exponential update ("exponential"; the surface moves first order)
+    time_scheme: str = "euler"
 
     def __post_init__(self):
+        if self.time_scheme not in ("euler", "exponential"):
+            raise ValueError(f"time_scheme must be 'euler' or 'exponential', got {self.time_scheme!r}")
         if self.remesh_transfer not in ("straight", "curved"):
             raise ValueError(f"remesh_transfer must be 'straight' or 'curved', got {self.remesh_transfer!r}")
         if self.mesh_motion not in ("lagrangian", "normal"):
@@ -100,7 +105,7 @@ class Resolution:
         return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
-_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer")
+_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme")
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:

@@ -44,7 +44,7 @@ from scipy import sparse
 from skfem import BilinearForm
 
 from .fem import LinearSolveError, TaylorHood, reference
-from .materials import Material, rate_of_deformation
+from .materials import Material, rate_of_deformation, with_time_scheme
 from .geometry import RigidBody
 from .contact import _solve_lcp
 from .errors import SolverError  # noqa: F401 (re-exported)
@@ -137,7 +137,8 @@ class CellSolver(MeshMotion):
         if not isinstance(material, Material):
             raise TypeError(f"{type(material).__name__} is not a bulk law (oracle.materials.Material: derive from "
                             "BulkLaw and set the flags it needs)")
-        self.material = material
+        self.res = resolution or Resolution()
+        self.material = with_time_scheme(material, self.res.time_scheme)
         # plasma lubrication film on the wetted (contact) surface: traction −film·u
         # (a Couette film μ_plasma/δ against a wall at rest; scaled units)
         self.film = float(film)
@@ -145,7 +146,6 @@ class CellSolver(MeshMotion):
         self.tension = tension
         self.bodies = list(bodies or [])
         self.load = load
-        self.res = resolution or Resolution()
         self.candidate_distance = candidate_distance
         self.n_factorisations = 0
         # contact steps solved on the last step's active set (one factorisation, no Schur

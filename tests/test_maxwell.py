@@ -168,3 +168,85 @@ def test_rates_agree_in_the_newtonian_limit_and_in_rotation():
     assert rotated[0] + rotated[1] == pytest.approx(old[0] + old[1])
     assert rotated[0] * rotated[1] - rotated[2] ** 2 == pytest.approx(old[0] * old[1] - old[2] ** 2)
     assert rotated[3] == old[3]
+
+
+def _final_error(law, grad_of_t, exact_of_t, n):
+    lam = law.relaxation_time
+    t, tau = integrate_homogeneous(law, grad_of_t, 2.0 * lam, 2.0 * lam / n)
+    ex = exact_of_t(t)
+    return float(np.max(np.abs(tau[-1] - ex[-1])) / np.max(np.abs(ex)))
+
+
+@pytest.mark.parametrize("rate", ["upper", "corotational"])
+def test_exponential_scheme_is_second_order_and_euler_first(rate):
+    """Start-up of simple shear at λγ̇ = 3 against the exact solution, dt = λ/10 … λ/80:
+    the exponential update halves its error four times per halving of dt, backward Euler
+    twice; at dt = λ/80 the exponential error is below 1e-4 against Euler's 0.85–0.91 %."""
+    from oracle.materials import homogeneous_closed_form
+
+    order = {}
+    for scheme in ("euler", "exponential"):
+        law = Maxwell(30.8, 185.0, rate, scheme)
+        g = np.array([0.0, 3.0 / law.relaxation_time, 0.0, 0.0, 0.0])
+        e = [_final_error(law, lambda t: g, lambda t: homogeneous_closed_form(law, g, t), n) for n in (20, 40, 80, 160)]
+        order[scheme] = np.log2(np.array(e[:-1]) / np.array(e[1:]))
+        if scheme == "exponential":
+            assert e[-1] < 1e-4
+        else:
+            assert 5e-3 < e[-1] < 2e-2
+    assert np.all(order["exponential"] > 1.9) and np.all(np.abs(order["euler"] - 1.0) < 0.1)
+
+
+def test_exponential_scheme_in_extension_and_under_a_varying_rate():
+    """Upper-convected constant-rate extension (closed form) and an oscillating shear rate
+    (against the same scheme at dt = λ/2000): observed order ≥ 1.9."""
+    law = Maxwell(30.8, 185.0, "upper", "exponential")
+    lam = law.relaxation_time
+    r = 0.3 / lam
+    e = [_final_error(law, lambda t: ext(r), lambda t: uniaxial_extension_closed_form(law, r, t), n)
+         for n in (20, 40, 80)]
+    assert np.all(np.log2(np.array(e[:-1]) / np.array(e[1:])) > 1.9)
+    w = 2.0 * math.pi / lam
+    gf = lambda t: np.array([0.0, 2.0 / lam * math.cos(w * t), 0.0, 0.0, 0.0])  # noqa: E731
+    t_ref, tau_ref = integrate_homogeneous(law, gf, 2.0 * lam, lam / 2000)
+    e = [_final_error(law, gf, lambda t: tau_ref[[np.argmin(np.abs(t_ref - ti)) for ti in t]], n)
+         for n in (20, 40, 80)]
+    assert np.all(np.log2(np.array(e[:-1]) / np.array(e[1:])) > 1.9)
+
+
+def test_exponential_scheme_limits_and_relaxation():
+    """Exact relaxation at any step (β = e^{-dt/λ}), the Newtonian limit G → ∞ and the
+    elastic increment μ → ∞ of backward Euler; an unknown scheme is refused."""
+    from oracle.units import ParameterError
+
+    law = Maxwell(30.8, 185.0, "upper", "exponential")
+    lam, dt = law.relaxation_time, 0.05
+    assert law.memory(dt) == pytest.approx(math.exp(-dt / lam), rel=1e-15)
+    assert law.effective_viscosity(dt) == pytest.approx(30.8 * (1.0 - math.exp(-dt / lam)), rel=1e-14)
+    newt = Maxwell(30.8, math.inf, "upper", "exponential")
+    assert newt.effective_viscosity(dt) == 30.8 and newt.memory(dt) == 0.0
+    el = Maxwell(math.inf, 185.0, "upper", "exponential")
+    assert el.effective_viscosity(dt) == pytest.approx(185.0 * dt) and el.memory(dt) == 1.0
+    # held after a stretch: the stress decays by exactly e^{-t/λ} whatever the step
+    tau0 = np.array([-50.0, 100.0, 0.0, -50.0])
+    t, tau = integrate_homogeneous(law, lambda t: np.zeros(5), lam, lam / 3, tau0=tau0)
+    np.testing.assert_allclose(tau[-1], tau0 * math.exp(-1.0), rtol=1e-13)
+    assert law.scaled(2.0, 3.0).scheme == "exponential"
+    with pytest.raises(ParameterError, match="scheme"):
+        Maxwell(1.0, 1.0, "upper", "crank")
+
+
+def test_the_solver_takes_the_time_scheme_from_its_resolution():
+    from oracle.materials import ConstantTension, Network, Newtonian, with_time_scheme
+    from oracle.solver import CellSolver, Resolution
+    from oracle.units import ParameterError
+
+    res = Resolution(time_scheme="exponential")
+    assert CellSolver(Maxwell(1.0, 2.0), ConstantTension(1.0), resolution=res).material.scheme == "exponential"
+    assert CellSolver(Maxwell(1.0, 2.0), ConstantTension(1.0)).material.scheme == "euler"
+    assert with_time_scheme(Newtonian(1.0), "exponential") == Newtonian(1.0)
+    with pytest.raises(ParameterError, match="Maxwell law only"):
+        with_time_scheme(Network(1.0, 2.0, G_n=1.0, k0=1.0), "exponential")
+    assert "time_scheme" not in Resolution.resolve("default").as_dict()
+    with pytest.raises(ValueError, match="time_scheme"):
+        Resolution(time_scheme="rk4")
