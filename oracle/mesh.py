@@ -164,14 +164,16 @@ class ChainCurve:
         return ChainCurve(X, pts[:, nv:].copy())
 
 
-def spline_mids(curve: "ChainCurve", tol: float | None = None) -> "ChainCurve":
+def spline_mids(curve: "ChainCurve", tol: float | None = None, keep: np.ndarray | None = None) -> "ChainCurve":
     """The chain with its mid-edge nodes re-sampled from the cubic spline through its
     vertices (chord-length parameter; the chain is mirrored across the axis at both
     poles so the spline meets the axis at a right angle, as a smooth axisymmetric
     surface does). For a smooth surface this moves the mid nodes by O(h^4); what it
     removes is the mid-node zigzag that P2 surface nodes can carry independently of
     their vertices. With ``tol`` only mid nodes further than about ``tol`` chord
-    lengths from the spline are moved (weight 1/(1 + (dev / tol L)^2))."""
+    lengths from the spline are moved (weight 1/(1 + (dev / tol L)^2)). ``keep``: a mask over
+    the edges whose mid nodes stay as they are (e.g. where a body, not the surface's own
+    smoothness, shapes it)."""
     from scipy.interpolate import CubicSpline
 
     X = curve.X
@@ -192,6 +194,8 @@ def spline_mids(curve: "ChainCurve", tol: float | None = None) -> "ChainCurve":
     L = np.hypot(*np.diff(X, axis=1))
     dev = curve.M - Ms
     f = 1.0 / (1.0 + (np.hypot(dev[0], dev[1]) / (tol * L)) ** 2)
+    if keep is not None:
+        f = np.where(keep, 1.0, f)
     return ChainCurve(X.copy(), Ms + f * dev)
 
 

@@ -217,7 +217,7 @@ class MeshMotion:
         else:
             h_v = self.target_spacing(curve, contact_nodes)
         if self.res.spline_mids:
-            curve = spline_mids(curve, tol=self.res.spline_tol)
+            curve = spline_mids(curve, tol=self.res.spline_tol, keep=self._body_shaped_edges(curve, t))
         curve = self._project_out_of_bodies(curve, t)
         curve = self._limit_kinks(curve)
         try:
@@ -330,6 +330,18 @@ class MeshMotion:
             pts[0, 0] = pts[0, -1] = 0.0
             curve = ChainCurve(pts[:, 0::2].copy(), pts[:, 1::2].copy())
         return curve, dv / V_target
+
+    def _body_shaped_edges(self, curve: ChainCurve, t: float) -> np.ndarray | None:
+        """With ``Resolution.spline_near_bodies = False``, the chain edges with a node within
+        ``contact_band`` × h of a body (their shape is the body's, which the vertex spline of
+        :func:`oracle.mesh.spline_mids` does not follow: at an indenter's corner it pulled mid
+        nodes off the body at every step); else None (every edge splined)."""
+        if self.res.spline_near_bodies or not self.bodies:
+            return None
+        pts = _chain_node_points(curve)
+        gap = np.min([body.gap(pts, t) for body in self.bodies], axis=0)
+        near = gap < self.res.contact_band * self.res.h
+        return near[0:-1:2] | near[1::2] | near[2::2]
 
     def _project_out_of_bodies(self, curve: ChainCurve, t: float) -> ChainCurve:
         """Move nodes that ended up (slightly) inside a rigid body back onto its surface,

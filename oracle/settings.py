@@ -47,6 +47,7 @@ class Resolution:
     short_edge_ratio: float = 0.5
     spline_mids: int = 1  # pull free-surface mid nodes that zigzag onto the vertex spline
     spline_tol: float = 0.02  # ... when they are more than about this many chords off it
+    spline_near_bodies: bool = True  # ... also on edges within contact_band × h of a body
     convect: str = "post"  # Maxwell convected stress: F of this step after the solve ("post") or the last one ("lagged")
     # how the surface and mesh move: with the material ("lagrangian", always for a cell
     # with memory), or surface nodes along their normal plus harmonic interior motion
@@ -105,7 +106,7 @@ class Resolution:
         return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
-_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme")
+_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme", "spline_near_bodies")
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:

@@ -99,3 +99,35 @@ def test_mesher_refuses_a_surface_that_nearly_touches_itself():
     check_simple(bad)  # it does not intersect itself: the old guard let it through
     with pytest.raises(MeshError, match="nearly touches itself"):
         mesh_from_curve(bad, d["hv"], grading=float(d["grading"]), h_interior=float(d["h_int"]))
+
+
+def test_spline_mids_keeps_the_masked_edges_and_the_solver_masks_those_near_a_body():
+    """A zigzag mid node is pulled onto the vertex spline unless its edge is kept; with
+    ``spline_near_bodies = False`` the solver keeps the edges within contact_band × h of a
+    body (an indenter's corner is the body's shape, not a zigzag)."""
+    from oracle.materials import ConstantTension, Newtonian
+    from oracle.mesh import spline_mids
+    from oracle.solver import CellSolver, Resolution
+
+    c = sphere_curve(24)
+    L = np.hypot(*np.diff(c.X, axis=1))
+    M = c.M.copy()
+    M[1, [3, 12]] += 0.2 * L[[3, 12]]  # two zigzags
+    z = ChainCurve(c.X, M)
+    keep = np.zeros(24, dtype=bool)
+    keep[12] = True
+    out = spline_mids(z, tol=0.02, keep=keep)
+    assert np.array_equal(out.M[:, keep], M[:, keep])
+    assert abs(out.M[1, 3] - c.M[1, 3]) < 0.05 * abs(M[1, 3] - c.M[1, 3])  # the free one is pulled back
+    floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")  # touches the south pole
+    for near, expect_any in ((True, False), (False, True)):
+        s = CellSolver(Newtonian(1.0), ConstantTension(1.0), bodies=[floor],
+                       resolution=Resolution(spline_near_bodies=near))
+        mask = s._body_shaped_edges(c, 0.0)
+        if not expect_any:
+            assert mask is None
+        else:
+            gaps = c.X[1] + 1.0
+            assert mask[0] and not mask[12]  # the edge at the pole touches the floor
+            assert np.all(mask == (np.minimum(np.minimum(gaps[:-1], gaps[1:]), c.M[1] + 1.0)
+                                   < s.res.contact_band * s.res.h))
