@@ -149,6 +149,7 @@ def run_case(name: str, workers: int, seed: int = 100) -> dict:
     from oracle.resources import shipped
 
     truth, how, kw = cases()[name]
+    code = commit()  # the code the case runs with (HEAD may move while it runs)
     t0 = time.perf_counter()
     if how == "aspiration":
         data = _aspiration(truth, seed)
@@ -179,7 +180,7 @@ def run_case(name: str, workers: int, seed: int = 100) -> dict:
                                              "log_bayes_factor")} for s in rep["stages"]],
                rivals=rep["rivals"], not_identified=rep["not_identified"], n_fe=rep["n_fe"],
                wall_s=time.perf_counter() - t0, data_s=t_data, workers=workers)
-    row["code"] = commit()
+    row["code"] = code
     row["all_found"] = set(found) == set(truth)
     row["truth_inside"] = {n: bool(found[n]["ci95"] and found[n]["ci95"][0] <= v <= found[n]["ci95"][1])
                            for n, v in truth.items() if n in found}
