@@ -167,6 +167,11 @@ class TaylorHood:
         x[:, self.nv + self.facet_of_chain] = mid
         return x
 
+    def element_nodes(self, p: np.ndarray, mid: np.ndarray) -> np.ndarray:
+        """The six P2 nodes of every element (2, 6, ne): its vertices, then the nodes of its
+        edges 0-1, 1-2, 0-2 (:meth:`node_coordinates` per element)."""
+        return self.node_coordinates(p, mid)[:, self.enodes]
+
     def _jacobian(self, p, mid):
         Xq, Wq, N, dN, P = reference()
         xn = self.node_coordinates(p, mid)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from .kinematics import SCHEMES
+
 # the presets' settings other than their defaults (lengths in units of R_cell)
 _PRESETS = {
     "coarse": dict(h=0.16, curvature_resolution=0.30, cfl=0.16),
@@ -58,13 +60,13 @@ class Resolution:
     # element's straight triangle ("straight"), or through the inverse of its curved P2
     # map ("curved": a field quadratic per element is carried exactly up to the surface)
     remesh_transfer: str = "straight"
-    # the Maxwell law's time integration (oracle.materials.SCHEMES): backward Euler, or
+    # the Maxwell law's time integration (oracle.kinematics.SCHEMES): backward Euler, or
     # the second-order exponential update ("exponential"; the surface moves first order)
     time_scheme: str = "euler"
 
     def __post_init__(self):
-        if self.time_scheme not in ("euler", "exponential"):
-            raise ValueError(f"time_scheme must be 'euler' or 'exponential', got {self.time_scheme!r}")
+        if self.time_scheme not in SCHEMES:
+            raise ValueError(f"time_scheme must be one of {SCHEMES}, got {self.time_scheme!r}")
         if self.remesh_transfer not in ("straight", "curved"):
             raise ValueError(f"remesh_transfer must be 'straight' or 'curved', got {self.remesh_transfer!r}")
         if self.mesh_motion not in ("lagrangian", "normal"):

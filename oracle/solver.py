@@ -635,8 +635,7 @@ class CellSolver(MeshMotion):
         pts = xq.reshape(2, -1)
         nodes = None
         if self.res.remesh_transfer == "curved":
-            th_old = self.space(old)
-            X6 = th_old.node_coordinates(p_old, old.mid + res.dt * res.u_nodes[:, 1::2])[:, th_old.enodes]
+            X6 = self.space(old).element_nodes(p_old, old.mid + res.dt * res.u_nodes[:, 1::2])
             nodes = (X6, curved_elements(X6))
         lam, tri = _locate(p_old, old.t, pts, nodes)
         phi = _p2_basis(lam[1], lam[2])  # (6, m) at the reference coordinates

@@ -27,7 +27,7 @@ def test_p2_shape_is_scikit_fems_basis_with_its_derivatives():
 
 
 def _quadrature_points(th: TaylorHood, mesh):
-    X6 = th.node_coordinates(mesh.p, mesh.mid)[:, th.enodes]  # (2, 6, ne)
+    X6 = th.element_nodes(mesh.p, mesh.mid)  # (2, 6, ne)
     N = reference()[2]  # (6, nq)
     return X6, np.einsum("dke,kq->deq", X6, N)
 
