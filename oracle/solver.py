@@ -242,6 +242,11 @@ class CellSolver(MeshMotion):
             pext = self.load(q["x"], info)
             fr -= np.einsum("nq,jq->nj", w * pext * q["n"][0] * r * J, N)
             fz -= np.einsum("nq,jq->nj", w * pext * q["n"][1] * r * J, N)
+            shear = getattr(self.load, "shear", None)
+            if shear is not None:  # a tangential traction along the chain (bottom -> top)
+                tau = shear(q["x"], info)
+                fr += np.einsum("nq,jq->nj", w * tau * q["t"][0] * r * J, N)
+                fz += np.einsum("nq,jq->nj", w * tau * q["t"][1] * r * J, N)
         np.add.at(F, E[0], fr)
         np.add.at(F, E[1], fz)
         if prestress is not None:

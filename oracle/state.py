@@ -18,6 +18,11 @@ from .mesh import CellMesh, ChainCurve
 
 
 class PressureLoad(Protocol):
+    """An external load on the free surface. It may also define ``shear(x, info)``: the
+    tangential traction (along the chain, bottom pole to top pole) at the same points,
+    which :class:`oracle.solver.CellSolver` then adds (e.g. a lubricating film's wall
+    shear, :class:`oracle.experiments.loads.LubricationPressure`)."""
+
     def __call__(self, x: np.ndarray, info: "StepInfo") -> np.ndarray:
         """External pressure at free-surface quadrature points x (2, n_edges, q)."""
 

@@ -87,10 +87,12 @@ def cmd_transit(args) -> int:
     groups = TransitGroups(args.R_star, args.a_star, args.gamma_star, args.G_star)
     params = transit_to_si(groups, R_cap_ratio=args.R_capillary)
     plasma = dict(plasma=args.plasma, mu_plasma=args.mu_plasma, gap=args.gap_nm * 1e-9)
-    if args.plasma == "inviscid" and (args.mu_plasma != MU_PLASMA or args.gap_nm != GAP_NM):
-        raise CLIError("--mu-plasma and --gap-nm need --plasma viscous")
+    if args.plasma != "viscous" and args.mu_plasma != MU_PLASMA:
+        raise CLIError("--mu-plasma needs --plasma viscous (the lubrication reduction is its limit mu_plasma -> 0)")
+    if args.plasma == "inviscid" and args.gap_nm != GAP_NM:
+        raise CLIError("--gap-nm needs --plasma viscous or --plasma lubrication")
     if args.vtk and args.plasma != "inviscid":
-        raise CLIError("--vtk renders the inviscid reduction only; drop --plasma viscous or --vtk")
+        raise CLIError(f"--vtk renders the inviscid reduction only; drop --plasma {args.plasma} or --vtk")
     if args.store:
         check_store(args.store)
         _check_store_writable(args.store)
@@ -347,13 +349,15 @@ def _oracle_parsers(sub) -> None:
                     help="straight-section radius / R_cell, 1 to 4")
     add_resolution(pt)
     pt.add_argument("--objective-rate", choices=["corotational", "upper"], default="corotational", help=RATE_HELP)
-    pt.add_argument("--plasma", choices=["inviscid", "viscous"], default="inviscid",
-                    help="inviscid: uniform pressure on the free surface (the reduction, fast); viscous: the paper's "
-                         "coupled Stokes plasma around the cell (docs/plasma.md)")
+    pt.add_argument("--plasma", choices=["inviscid", "lubrication", "viscous"], default="inviscid",
+                    help="inviscid: uniform pressure on the free surface (the reduction, fast); lubrication: the "
+                         "viscous model's limit mu_plasma -> 0, the gap's pressure and shear (as fast); viscous: the "
+                         "paper's coupled Stokes plasma around the cell (docs/plasma.md)")
     pt.add_argument("--mu-plasma", type=number(0.0, lo_open=True, unit="Pa s"), default=MU_PLASMA,
                     help="plasma viscosity (Pa s), with --plasma viscous")
     pt.add_argument("--gap-nm", type=number(0.0, lo_open=True, unit="nm"), default=GAP_NM,
-                    help="glycocalyx gap between the contact surface and the wall (nm), with --plasma viscous")
+                    help="glycocalyx gap between the contact surface and the wall (nm), with --plasma viscous or "
+                         "lubrication")
     pt.add_argument("--store", help="append the run to this HDF5 sample store (created if missing)")
     pt.add_argument("--vtk", metavar="DIR", help="write the VTU/PVD time series and PNG renders (pyvista) to DIR")
     add_force(pt, "the files in --vtk DIR")

@@ -21,6 +21,10 @@ case name, so an interrupted run resumes):
   Maxwell), both models at coarse, default and default dt/2, against Eq. 21;
 * ``free``: free travel in the unconstricted capillary (V_cell/V̄, the cell's added
   resistance, τ_conv), base and Fig. 12 cells, tube lengths and gaps, coarse and default;
+* ``lubrication``: the lubrication reduction (``plasma="lubrication"``, the viscous model's
+  limit μ_plasma → 0 without solving the plasma) on the base cell (gaps 50–200 nm, coarse
+  and default, h/2 and dt/2), the Fig. 12 A cell, the edge cell and the γ* rows, beside the
+  viscous model at μ_plasma = 1e-5 Pa·s;
 * ``pressure``: on configurations of the inviscid run (t* = 0.3, 0.6, 0.9, 1.2), one
   coupled step at μ_plasma = 1e-5 Pa·s: the plasma pressure on the cell surface against
   the reduction's load, and the front speed and contact force of both.
@@ -110,6 +114,32 @@ def cases():
     for gap in (50e-9, 200e-9):
         c[f"fig12_gap{gap * 1e9:g}nm"] = dict(part="a1", params=FIG12, res=coarse,
                                              kw=dict(plasma="viscous", mu_plasma=1e-3, gap=gap))
+    c.update(lubrication_cases(coarse, default))
+    return c
+
+
+def lubrication_cases(coarse: Resolution, default: Resolution) -> dict:
+    """The lubrication reduction (``plasma="lubrication"``) beside the viscous model at
+    μ_plasma = 1e-5 Pa·s (its limit): base cell at gaps 50, 100, 200 nm, coarse and default,
+    with h/2 and dt/2; the Fig. 12 A cell; the edge cell; the γ* rows."""
+    c = {}
+    lub = dict(plasma="lubrication")
+    for res_key, res in (("", coarse), ("_default", default)):
+        for gap in (50e-9, 100e-9, 200e-9):
+            tag = "" if gap == 100e-9 else f"_gap{gap * 1e9:g}nm"
+            c[f"base_lubrication{tag}{res_key}"] = dict(part="lubrication", params=BASE, res=res, kw=dict(lub, gap=gap))
+        for lab, r in (("h/2", res.refined(0.5, 1.0)), ("dt/2", res.refined(1.0, 0.5))):
+            c[f"base_lubrication{res_key}_{lab}"] = dict(part="lubrication", params=BASE, res=r, kw=lub)
+        c[f"fig12_lubrication{res_key}"] = dict(part="lubrication", params=FIG12, res=res, kw=lub)
+        c[f"fig12_mu1e-05{res_key}"] = dict(part="lubrication", params=FIG12, res=res,
+                                            kw=dict(plasma="viscous", mu_plasma=1e-5))
+        c[f"edge_lubrication{res_key or '_coarse'}"] = dict(part="lubrication", params=EDGE, res=res, kw=lub)
+    c["base_mu1e-05_default"] = dict(part="lubrication", params=BASE, res=default,
+                                     kw=dict(plasma="viscous", mu_plasma=1e-5))
+    for a in (2.19, 44.2):
+        for gs in (0.04, 0.62):
+            c[f"gamma_a{a:g}_g{gs:g}_lubrication"] = dict(part="lubrication", params=TransitGroups(0.625, a, gs),
+                                                          res=coarse, kw=lub)
     return c
 
 
@@ -173,11 +203,17 @@ def run(part: str):
                    mu_plasma=s.get("mu_plasma"), gap=s.get("gap"), resolution=r.resolution.get("name"),
                    G_star=r.groups.G_star, R_star=r.groups.R_star, a_star=r.groups.a_star,
                    gamma_star=r.groups.gamma_star, time_unit=r.params.mu / r.params.delta_P,
-                   plasma_relaxed_edges=s.get("plasma_relaxed_edges", 0))
+                   plasma_relaxed_edges=s.get("plasma_relaxed_edges", 0), oracle_version=r.oracle_version)
         if c.get("plasma_mesh"):
             row["plasma_mesh"] = c["plasma_mesh"]
         if "plasma_t" in h and len(h["plasma_t"]):
             row["wall_s_per_step"] = r.wall_s / max(r.steps, 1)
+        touched = np.flatnonzero(np.asarray(h.get("n_contact", [])) > 0)
+        if r.plasma == "viscous" and len(touched):
+            # the cell's axial length at first contact (R_cell; 2 undeformed): how much the
+            # plasma stretched it on the approach
+            k = touched[0] - 1
+            row["length_at_contact"] = float((h["z_front"][k] - h["z_rear"][k]) / r.params.R_cell)
         done[name] = row
         OUT.mkdir(parents=True, exist_ok=True)
         JSON.write_text(json.dumps(done, indent=2))
@@ -244,6 +280,59 @@ def _row(d, name):
     return d.get(name) or {}
 
 
+def _lubrication_section(rows: dict) -> list[str]:
+    """Section 1b: the lubrication reduction against the viscous model at μ_plasma = 1e-5
+    Pa·s (its limit), its refinement, and its γ* rise."""
+    L = ["", "## 1b. The lubrication reduction: the viscous model's limit without the plasma solve", "",
+         "`run_transit(..., plasma=\"lubrication\", gap=δ)` (`oracle.experiments.loads.LubricationPressure`): "
+         "the pressure along the gap h (to the contact surface, plus δ) falls as Reynolds' equation for an "
+         "annular film says, ∝ ∫ ds/(r_m h³), and the film's wall shear −(h/2) dp/ds pulls the surface "
+         "downstream; neither depends on μ_plasma. Against the viscous model at μ_plasma = 1e-5 Pa·s "
+         "(μ_plasma/μ_cell = 3e-7) and the inviscid reduction (ring rule):", "",
+         "| cell | resolution | gap (nm) | viscous, 1e-5 Pa·s | lubrication | vs viscous | inviscid | vs viscous |",
+         "|---|---|---|---|---|---|---|---|"]
+    pairs = [("base", "coarse", 100, "base_mu1e-05", "base_lubrication", "base_inviscid"),
+             ("base", "coarse", 50, "base_gap50nm_mu1e-05", "base_lubrication_gap50nm", None),
+             ("base", "coarse", 200, "base_gap200nm_mu1e-05", "base_lubrication_gap200nm", None),
+             ("base", "default", 100, "base_mu1e-05_default", "base_lubrication_default", "base_inviscid_default"),
+             ("fig12", "coarse", 100, "fig12_mu1e-05", "fig12_lubrication", "fig12_inviscid"),
+             ("fig12", "default", 100, "fig12_mu1e-05_default", "fig12_lubrication_default", "fig12_inviscid_default")]
+    for cell, res, gp, vk, lk, ik in pairs:
+        v, lu, iv = _row(rows, vk).get("T_star"), _row(rows, lk).get("T_star"), _row(rows, ik).get("T_star")
+        if v and lu:
+            L.append(f"| {cell} | {res} | {gp} | {v:.4f} | {lu:.4f} | {_pct(lu, v)} | "
+                     f"{'—' if iv is None else f'{iv:.4f}'} | {_pct(iv, v)} |")
+    lc = {c: _row(rows, f"{c}_mu1e-05").get("length_at_contact") for c in ("base", "fig12")}
+    if all(lc.values()):
+        L += ["", f"Axial length of the viscous-limit cell at first contact (2 undeformed): base {lc['base']:.4f}, "
+              f"fig12 {lc['fig12']:.4f} R_cell. The approach at μ_plasma → 0 takes no time, so a viscous cell "
+              "arrives undeformed, but an elastic (Maxwell) one answers the flow's pressure around it at once "
+              "and arrives stretched; the reduction starts from the undeformed sphere at first contact."]
+    L += ["", "Refinement of the lubrication reduction (base cell, 100 nm):", "",
+          "| resolution | T* | change |", "|---|---|---|"]
+    for res_key, lab in (("", "coarse"), ("_default", "default")):
+        ref = _row(rows, f"base_lubrication{res_key}").get("T_star")
+        for suffix, name in (("", lab), ("_h/2", f"{lab} h/2"), ("_dt/2", f"{lab} dt/2")):
+            t = _row(rows, f"base_lubrication{res_key}{suffix}").get("T_star")
+            if t and ref:
+                L.append(f"| {name} | {t:.4f} | {_pct(t, ref)} |")
+    L += ["", "γ* 0.04 → 0.62 at R* = 0.625, coarse (the paper: +22 % at a* = 2.19, +7 % at a* = 44.2):", "",
+          "| a* | inviscid T* rise | lubrication T* rise | viscous (1 mPa·s) T*_paper rise |", "|---|---|---|---|"]
+    for a in ("2.19", "44.2"):
+        r = {m: (_row(rows, f"gamma_a{a}_g0.04_{m}"), _row(rows, f"gamma_a{a}_g0.62_{m}"))
+             for m in ("inviscid", "lubrication", "mu0.001")}
+        if all(x.get("T_star") for pair in r.values() for x in pair):
+            L.append(f"| {a} | {_pct(r['inviscid'][1]['T_star'], r['inviscid'][0]['T_star'])} | "
+                     f"{_pct(r['lubrication'][1]['T_star'], r['lubrication'][0]['T_star'])} | "
+                     f"{_pct(r['mu0.001'][1]['T_star_paper'], r['mu0.001'][0]['T_star_paper'])} |")
+    e = {k: _row(rows, f"edge_lubrication_{k}").get("T_star") for k in ("coarse", "default")}
+    if all(e.values()):
+        L += ["", f"The Eq. 21 edge cell (section 8) with the lubrication reduction: T* {e['coarse']:.4f} (coarse), "
+              f"{e['default']:.4f} (default), {e['default'] / 0.0976:.2f} of Eq. 21: it still snaps through under "
+              "the full load at first contact, as the inviscid reduction does."]
+    return L
+
+
 def report():
     d = load()
     rows = {k: v for k, v in d.items() if k not in ("pressure_diagnostic", "free_travel")}
@@ -281,6 +370,7 @@ def report():
         if r.get("T_star"):
             L.append(f"| {mu} | {r['T_star']:.4f} | {_pct(r['T_star'], inv)} | {r['T_star_paper']:.4f} | "
                      f"{_pct(r['T_star_paper'], r['T_star'])} |")
+    L += _lubrication_section(rows)
     L += ["", "## 2. Refinement (base cell, μ_plasma = 1e-3 Pa·s)", "",
           "| resolution | viscous T* | change | viscous T*_paper | change | inviscid T* | change | viscous / inviscid − 1 |",
           "|---|---|---|---|---|---|---|---|"]
@@ -444,8 +534,8 @@ def report():
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", default="all", choices=["limit", "refine", "a1", "pressure", "default", "a1_default", "gamma", "plasma_mesh", "edge",
-                                                   "free", "all"])
+    ap.add_argument("--part", default="all", choices=["limit", "refine", "a1", "pressure", "default", "a1_default",
+                                                   "gamma", "plasma_mesh", "edge", "lubrication", "free", "all"])
     ap.add_argument("--report", action="store_true", help="only write the page from the cached runs")
     a = ap.parse_args()
     if not a.report:

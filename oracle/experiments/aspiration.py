@@ -31,7 +31,8 @@ from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, simulate
 from ..status import Status
 from ..units import ParameterError
-from .transit import TransitPressure, _touch
+from .loads import TransitPressure
+from .transit import _touch
 
 
 @dataclass

@@ -2,7 +2,10 @@
 
 Configuration only: one rigid body (the constriction's contact surface), a pressure load
 (ΔP on the free surface upstream of the contact ring, 0 downstream, linear in arc length
-across the ring), and a stop rule. The solver is :class:`oracle.solver.CellSolver`.
+across the ring; or, with ``plasma="lubrication"``, the film's pressure and shear:
+:mod:`oracle.experiments.loads`), and a stop rule. The solver is
+:class:`oracle.solver.CellSolver`. ``plasma="viscous"`` solves the plasma with the cell
+(:func:`_run_viscous`, :mod:`oracle.plasma`).
 
 Time starts at first contact of the undeformed sphere with the contact surface.
 
@@ -40,7 +43,12 @@ from ..mesh import sphere_curve
 from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, run_settings, simulate
 from ..status import Status
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
+from .loads import LubricationPressure, TransitPressure
 from .protocol import TRANSIT_BOX, CampaignExperiment, objective_rate
+
+
+# the plasma models of run_transit: the two reductions (no plasma solved) and the coupled one
+PLASMA_MODELS = ("inviscid", "lubrication", "viscous")
 
 
 @dataclass
@@ -61,8 +69,10 @@ class TransitResult:
     fold_repairs: int = 0  # surface folds cut out (see oracle.mesh.repair_folds)
     oracle_version: str = __version__
     objective_rate: str = DEFAULT_RATE  # the Maxwell law's finite-strain form
-    # the plasma model: "inviscid" (uniform pressures, the default) or "viscous" (a Stokes
-    # plasma solved with the cell, oracle.plasma); the next three only for "viscous"
+    # the plasma model (PLASMA_MODELS): "inviscid" (uniform pressures, the default),
+    # "lubrication" (its film's pressure and shear, μ_plasma -> 0) or "viscous" (a Stokes
+    # plasma solved with the cell, oracle.plasma); μ_plasma and T_paper only for "viscous",
+    # the gap for both
     plasma: str = "inviscid"
     mu_plasma: float = float("nan")  # Pa s
     gap: float = float("nan")  # m, contact surface to wall (glycocalyx)
@@ -81,24 +91,28 @@ class TransitResult:
 
     def plasma_settings(self) -> dict:
         """The plasma settings a store key carries: none for the inviscid default (so its
-        keys stay as they were), else the model, μ_plasma (Pa s) and the gap (m)."""
+        keys stay as they were), else the model, the gap (m) and, for "viscous", μ_plasma
+        (Pa s)."""
         if self.plasma == "inviscid":
             return {}
+        if self.plasma == "lubrication":
+            return dict(plasma=self.plasma, gap=float(self.gap))
         return dict(plasma=self.plasma, mu_plasma=float(self.mu_plasma), gap=float(self.gap))
 
     def summary(self) -> dict:
         """The run's numbers; ``T_star_paper`` (the paper's timing, leading edge at the
         constriction inlet to trailing edge at the outlet) follows ``T_star``. With the
-        inviscid reduction the two are equal by construction: free motion costs no time, so
-        crossing the inlet before first contact and the outlet after the last adds none
-        (the end rule's shortcut leaves out what docs/validation/transit_end_rule.md measures)."""
+        inviscid and lubrication reductions the two are equal by construction: free motion
+        costs no time, so crossing the inlet before first contact and the outlet after the
+        last adds none (the end rule's shortcut leaves out what
+        docs/validation/transit_end_rule.md measures)."""
         out = self._summary()
         items = list(out.items())
         k = [i for i, (key, _) in enumerate(items) if key == "T_star"][0]
-        items.insert(k + 1, ("T_star_paper", self.T_star_paper if self.plasma != "inviscid" else self.T_star))
+        items.insert(k + 1, ("T_star_paper", self.T_star_paper if self.plasma == "viscous" else self.T_star))
         out = dict(items)
-        if self.plasma != "inviscid":
-            out.update(self.plasma_settings())
+        out.update(self.plasma_settings())
+        if self.plasma == "viscous":
             out["plasma_relaxed_edges"] = self.plasma_relaxed_edges
         if self.effects:
             out["effects"] = dict(self.effects)
@@ -124,45 +138,6 @@ class TransitResult:
             resolution=self.resolution.get("name", ""),
             oracle_version=self.oracle_version,
         )
-
-
-class TransitPressure:
-    """ΔP upstream of the contact ring, 0 downstream, linear in arc length across it;
-    optionally ramped up linearly from 0 over the time ``ramp`` (scaled units)."""
-
-    def __init__(self, delta_P: float, body: Constriction, touch_tol: float, ramp: float = 0.0):
-        self.delta_P = delta_P
-        self.body = body
-        self.touch_tol = touch_tol
-        self.ramp = ramp
-
-    def __call__(self, x, info: StepInfo):
-        curve = info.curve
-        n = curve.n_edges
-        s_v = curve.arc_length()
-        from ..mesh import GL_X
-
-        s_q = s_v[:-1, None] + GL_X[None, :] * np.diff(s_v)[:, None]
-        s_nodes = np.empty(2 * n + 1)
-        s_nodes[0::2] = s_v
-        s_nodes[1::2] = 0.5 * (s_v[1:] + s_v[:-1])
-        contact = info.contact_nodes
-        if contact is None or len(contact) != 2 * n + 1 or not contact.any():
-            pts = curve.node_points()
-            contact = self.body.gap(pts) < self.touch_tol
-        if not contact.any():
-            # no ring: the whole surface upstream of the widest point is loaded
-            i = int(np.argmax(np.concatenate([curve.X[0], [0]])[: n + 1]))
-            s0 = s1 = s_v[i]
-        else:
-            idx = np.flatnonzero(contact)
-            s0, s1 = s_nodes[idx[0]], s_nodes[idx[-1]]
-        if s1 > s0:
-            frac = np.clip((s_q - s0) / (s1 - s0), 0.0, 1.0)
-        else:
-            frac = (s_q > s0).astype(float)
-        scale = min(1.0, info.t / self.ramp) if self.ramp > 0 else 1.0
-        return scale * self.delta_P * (1.0 - frac)
 
 
 def _touch(state, body: Constriction):
@@ -200,10 +175,13 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
                 effects: Effects | None = None) -> TransitResult:
     """One capillary transit. ``params`` in SI (TransitSI) or as dimensionless groups.
     ``plasma``: "inviscid" (default: uniform pressure ΔP upstream of the contact ring, 0
-    downstream, the reduction of the paper's Appendix A1) or "viscous" (the paper's own
+    downstream, the reduction of the paper's Appendix A1), "lubrication" (the viscous
+    model's limit μ_plasma → 0: the pressure along the gap to a wall ``gap`` (m) outside the
+    contact surface by Reynolds' equation, and the film's shear;
+    :class:`oracle.experiments.loads.LubricationPressure`) or "viscous" (the paper's own
     model: a Stokes plasma of viscosity ``mu_plasma`` (Pa s) in the capillary, solved with
     the cell every step; wall ``gap`` (m) outside the contact surface; :func:`_run_viscous`).
-    ``mu_plasma`` and ``gap`` are read only for "viscous".
+    ``mu_plasma`` is read only for "viscous", ``gap`` for "viscous" and "lubrication".
     ``effects`` (:class:`oracle.effects.Effects`, dimensional with the run's SI μ, ΔP and
     R_cell; default none, the paper's cell): e.g. a viscous cortex (``cortical_viscosity``,
     ``cortical_shear_viscosity``); not an fMLP-dependent relaxation time (give the cell's
@@ -236,7 +214,10 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
                             effects=effects)
     L = params.R_cell
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
-    solver, state = _inviscid_start(params, res, load_ramp, effects, objective_rate)
+    if plasma == "lubrication":
+        gap = _checked_gap(params, gap)
+    solver, state = _inviscid_start(params, res, load_ramp, effects, objective_rate,
+                                    gap=gap if plasma == "lubrication" else None)
     V0 = state.volume0
     decide = _throat_rule(expulsion_ratio, blocked_speed, blocked_steps, t_star_max)
     cfl_factor = _expulsion_boost(boost_onset, cfl_boost)
@@ -245,7 +226,8 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
         state, log, decision, last = simulate(solver, state, decide, dt0=dt0, on_step=on_step, cfl_factor=cfl_factor)
     except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
         return _failed(params, groups, res, t_wall, f"{type(exc).__name__}: {exc}", objective_rate,
-                       effects=effects.changed())
+                       effects=effects.changed(), plasma=plasma,
+                       gap=gap if plasma == "lubrication" else float("nan"))
     h = log.arrays()
     decision = _snap_through(decision, h, snap_speed)
     T_s = _throat_time(h, decision)
@@ -258,7 +240,7 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
         T=T_s * time_unit if passed else float("nan"), T_star=T_s if passed else float("nan"),
         groups=groups, params=params, steps=len(h["t"]) - 1, wall_s=time.perf_counter() - t_wall,
         volume_drift=vol_drift, resolution=res.as_dict(), histories=hist, fold_repairs=solver.n_fold_repairs,
-        objective_rate=objective_rate,
+        objective_rate=objective_rate, plasma=plasma, gap=gap if plasma == "lubrication" else float("nan"),
     )
 
 
@@ -279,8 +261,8 @@ def _checked_inputs(params: TransitSI | TransitGroups, resolution, objective_rat
         groups = si_to_transit(params)  # validates the ranges
     res = Resolution.resolve(resolution)
     check_rate(objective_rate)  # the Newtonian path builds no Maxwell law to check it
-    if plasma not in ("inviscid", "viscous"):
-        raise ParameterError(f"plasma must be 'inviscid' or 'viscous', got {plasma!r}")
+    if plasma not in PLASMA_MODELS:
+        raise ParameterError(f"plasma must be one of {', '.join(PLASMA_MODELS)}, got {plasma!r}")
     effects = effects or Effects()
     if effects.lambda_fmlp != 0.0:
         raise ParameterError("an fMLP-dependent relaxation time is not a transit effect: give the cell's mu at "
@@ -288,17 +270,20 @@ def _checked_inputs(params: TransitSI | TransitGroups, resolution, objective_rat
     return params, groups, res, effects
 
 
-def _inviscid_start(params: TransitSI, res: Resolution, load_ramp: float, effects: Effects, objective_rate: str):
-    """The solver of an inviscid-plasma transit (scaled units: length R_cell, stress ΔP,
-    time μ/ΔP) with the constriction as its body and :class:`TransitPressure` ramped over
-    ``load_ramp`` (T*) as its load, and the undeformed cell touching the constriction,
-    its ``volume0`` set. Raises ParameterError for a negative or non-finite ``load_ramp``.
+def _inviscid_start(params: TransitSI, res: Resolution, load_ramp: float, effects: Effects, objective_rate: str,
+                    gap: float | None = None):
+    """The solver of a transit whose plasma is not solved (scaled units: length R_cell,
+    stress ΔP, time μ/ΔP) with the constriction as its body, its load ramped over
+    ``load_ramp`` (T*): :class:`TransitPressure` or, given the wall ``gap`` (m),
+    :class:`LubricationPressure`; and the undeformed cell touching the constriction, its
+    ``volume0`` set. Raises ParameterError for a negative or non-finite ``load_ramp``.
     Returns (solver, state)."""
     L = params.R_cell
     body = Constriction(params.R_min, params.a, params.R_capillary).scaled(L)
     if not (math.isfinite(load_ramp) and load_ramp >= 0):
         raise ParameterError(f"load_ramp must be a non-negative finite number, got {load_ramp!r}")
-    load = TransitPressure(1.0, body, touch_tol=1e-9, ramp=load_ramp)
+    load = (TransitPressure(1.0, body, touch_tol=1e-9, ramp=load_ramp) if gap is None
+            else LubricationPressure(1.0, body, gap / L, ramp=load_ramp))
     # scaled units: stress ΔP, time μ/ΔP, so μ = 1 and G = G* (Newtonian: G* = inf)
     material, tension, film = _cell(params, effects, objective_rate)
     solver = CellSolver(material, tension, bodies=[body], load=load, resolution=res, film=film)
@@ -515,14 +500,21 @@ def _checked_plasma(params: TransitSI, mu_plasma, gap, load_ramp: float) -> tupl
     positive and finite, 0 < gap < min(R_min, a), no load ramp. Raises ParameterError
     otherwise. Returns (mu_plasma, gap)."""
     mu_plasma = float(mu_plasma)
-    gap = float(gap)
     if not (math.isfinite(mu_plasma) and mu_plasma > 0):
         raise ParameterError(f"mu_plasma must be a positive viscosity in Pa s, got {mu_plasma!r}")
-    if not (math.isfinite(gap) and 0 < gap < min(params.R_min, params.a)):
-        raise ParameterError(f"gap must be in (0, min(R_min, a)) m, got {gap!r}")
+    gap = _checked_gap(params, gap)
     if load_ramp != 0.0:
         raise ParameterError("load_ramp is not available with plasma='viscous' (the inlet traction is constant)")
     return mu_plasma, gap
+
+
+def _checked_gap(params: TransitSI, gap) -> float:
+    """The wall gap (m, contact surface to wall) as a float, checked: 0 < gap <
+    min(R_min, a); raises ParameterError otherwise."""
+    gap = float(gap)
+    if not (math.isfinite(gap) and 0 < gap < min(params.R_min, params.a)):
+        raise ParameterError(f"gap must be in (0, min(R_min, a)) m, got {gap!r}")
+    return gap
 
 
 def _outlet_rule(l: float, blocked_speed: float, blocked_steps: int, t_star_max: float):
@@ -624,7 +616,7 @@ def transit_record(result: TransitResult):
         inputs=transit_inputs(result.groups, result.params),
         outputs=dict(T_star=result.T_star, T_s=result.T, steps=float(result.steps),
                      volume_drift=result.volume_drift, fold_repairs=float(result.fold_repairs),
-                     **({} if result.plasma == "inviscid" else
+                     **({} if result.plasma != "viscous" else
                         dict(T_star_paper=result.T_star_paper, T_paper_s=result.T_paper))),
         histories={k: np.asarray(v, dtype=float) for k, v in result.histories.items()},
         status=result.status,
