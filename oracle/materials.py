@@ -576,8 +576,11 @@ class Compound(BulkLaw):
     flow; on remeshing the nucleus is the new elements deepest inside the marker curve, up
     to its share of the volume at the start (``CellState.phase_fraction``). The interface
     is thus a staircase of element edges (the compound drop's relaxation rate approaches
-    its closed form from below as h falls, docs/validation/compound_drop.md). The step coefficients are :class:`Maxwell`'s with
-    each element's μ and G (linear in φ, which is 0 or 1).
+    its closed form from below as h falls, docs/validation/compound_drop.md). With
+    ``Resolution.nucleus_mesh = "conforming"`` the interface is instead a polyline of
+    element edges through its markers, embedded again at every remesh (:mod:`oracle.nucleus`),
+    and φ is exact. The step coefficients are :class:`Maxwell`'s with each element's μ and G
+    (linear in φ, which is 0 or 1).
 
     Limits: ``radius`` = 0, or a nucleus equal to the cytoplasm, is the homogeneous cell
     exactly (φ does not enter); ``radius`` beyond the cell is a homogeneous cell of the

@@ -419,7 +419,8 @@ def gmsh_triangles(gmsh, what: str):
 
 
 def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 0.0,
-                    h_interior: float | None = None, size_points: tuple | None = None) -> CellMesh:
+                    h_interior: float | None = None, size_points: tuple | None = None,
+                    interface: tuple | None = None) -> CellMesh:
     """Triangulate the region bounded by a free-surface chain and the axis with gmsh.
 
     The chain edges are kept as they are (one element edge each). Inside, the element
@@ -428,7 +429,10 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 
     (where the flow is smooth) at the given rate. ``grading = 0`` keeps the chain's sizes.
     ``size_points`` = (X (2, k), h (k,)): interior points that join the chain vertices as
     sources of that size field (e.g. along a compound cell's nucleus interface; used only
-    with ``grading > 0``).
+    with ``grading > 0``). ``interface`` = (I (2, m), h (m,)): a polyline inside the cell from
+    the axis to the axis (I[0, 0] = I[0, -1] = 0, bottom to top, between the chain's poles),
+    kept as element edges (one per segment), so no element straddles it; its points join
+    the size sources.
     """
     X = curve.X
     check_simple(curve)
@@ -437,10 +441,14 @@ def mesh_from_curve(curve: ChainCurve, h_vertices: np.ndarray, grading: float = 
     gmsh = _gmsh()
     gmsh.model.add("cell")
     h_cap = float(h_interior) if h_interior is not None else float(hv.max())
+    if interface is not None:
+        size_points = interface if size_points is None else tuple(
+            np.concatenate([np.asarray(a, dtype=float), np.asarray(b, dtype=float)], axis=-1)
+            for a, b in zip(size_points, interface))
     if grading > 0.0:
         gmsh.model.mesh.setSizeCallback(_graded_size(X, hv, grading, h_cap, size_points))
     try:
-        tags, coords, tri_nodes, chain_tags = _generate_cell(gmsh, X, h_vertices, grading)
+        tags, coords, tri_nodes, chain_tags = _generate_cell(gmsh, X, h_vertices, grading, interface)
     except MeshError:
         raise
     except Exception as exc:  # gmsh raises plain Exceptions
@@ -502,21 +510,34 @@ def _graded_size(X: np.ndarray, hv: np.ndarray, grading: float, h_cap: float, si
     return size
 
 
-def _generate_cell(gmsh, X: np.ndarray, h_vertices: np.ndarray, grading: float):
+def _generate_cell(gmsh, X: np.ndarray, h_vertices: np.ndarray, grading: float, interface: tuple | None = None):
     """Triangulate, in the current gmsh model, the polygon of the chain vertices X (2, n)
     closed by the axis, one element edge per chain edge, point sizes ``h_vertices``
-    (sizes from the callback instead when ``grading > 0``). Returns (node tags, node
-    coordinates (flat xyz), triangle node tags (3, nt), node tag of each chain vertex);
-    raises what gmsh raises, or :class:`MeshError` for an unusable triangulation."""
+    (sizes from the callback instead when ``grading > 0``); with an ``interface``
+    polyline (:func:`mesh_from_curve`) the two regions it parts as two surfaces sharing
+    its segments. Returns (node tags, node coordinates (flat xyz), triangle node tags
+    (3, nt), node tag of each chain vertex); raises what gmsh raises, or
+    :class:`MeshError` for an unusable triangulation."""
     n = X.shape[1]
     geo = gmsh.model.geo
     pts = [geo.addPoint(float(X[0, i]), float(X[1, i]), 0.0, float(h_vertices[i])) for i in range(n)]
     lines = [geo.addLine(pts[i], pts[i + 1]) for i in range(n - 1)]
-    axis = geo.addLine(pts[-1], pts[0])
-    loop = geo.addCurveLoop(lines + [axis])
-    geo.addPlaneSurface([loop])
+    kept = list(lines)
+    if interface is None:
+        geo.addPlaneSurface([geo.addCurveLoop(lines + [geo.addLine(pts[-1], pts[0])])])
+    else:
+        I, hI = np.asarray(interface[0], dtype=float), np.asarray(interface[1], dtype=float)
+        if not (I[0, 0] == 0.0 == I[0, -1] and X[1, 0] < I[1, 0] < I[1, -1] < X[1, -1]):
+            raise MeshError("the interface must run from the axis to the axis between the surface's poles")
+        ip = [geo.addPoint(float(I[0, k]), float(I[1, k]), 0.0, float(hI[k])) for k in range(I.shape[1])]
+        il = [geo.addLine(ip[k], ip[k + 1]) for k in range(len(ip) - 1)]
+        inner_axis = geo.addLine(ip[-1], ip[0])
+        geo.addPlaneSurface([geo.addCurveLoop(il + [inner_axis])])
+        outer = lines + [geo.addLine(pts[-1], ip[-1])] + [-L for L in reversed(il)] + [geo.addLine(ip[0], pts[0])]
+        geo.addPlaneSurface([geo.addCurveLoop(outer)])
+        kept += il
     geo.synchronize()
-    for L in lines:
+    for L in kept:
         gmsh.model.mesh.setTransfiniteCurve(L, 2)
     gmsh.option.setNumber("Mesh.Algorithm", 6)
     gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0 if grading > 0.0 else 1)

@@ -91,10 +91,17 @@ class MeshMotion:
         h_new = np.interp(s_new, s, h_v)
         return self._mesh(new_curve, h_new)
 
-    def _mesh(self, curve: ChainCurve, h_vertices: np.ndarray, size_points=None) -> CellMesh:
+    def _mesh(self, curve: ChainCurve, h_vertices: np.ndarray, size_points=None, interface=None) -> CellMesh:
         res = self.res
         return mesh_from_curve(curve, h_vertices, grading=res.grading, h_interior=res.interior_factor * res.h,
-                               size_points=size_points)
+                               size_points=size_points, interface=interface)
+
+    @property
+    def conforming_nucleus(self) -> bool:
+        """A compound cell whose nucleus interface is kept as element edges
+        (``Resolution.nucleus_mesh = "conforming"``, :mod:`oracle.nucleus`)."""
+        return (self.res.nucleus_mesh == "conforming" and getattr(self.material, "phase_dependent", False)
+                and not self.material.homogeneous and self.material.radius < 1.0)
 
     def _interface_points(self, p: np.ndarray, t: np.ndarray, phase: np.ndarray):
         """A compound cell's nucleus interface as size sources for the next mesh: the
@@ -133,10 +140,10 @@ class MeshMotion:
         new_curve, h_v, redistributed = self._regular_chain(new_curve, res.contact_nodes, t1)
         new_curve, dv = self._restore_volume(new_curve, V_target, t1)
         self.volume_corrections.append(dv)
-        mesh = self._next_mesh(state, res, new_curve, h_v, lagrangian, redistributed)
+        markers = self._move_markers(state, res, dt) if state.markers is not None else None
+        mesh = self._next_mesh(state, res, new_curve, h_v, lagrangian, redistributed, markers)
         tau = grad = None
         phase = state.phase
-        markers = self._move_markers(state, res, dt) if state.markers is not None else None
         if history:
             if mesh.t is state.mesh.t:
                 tau, grad = res.tau, res.grad
@@ -228,12 +235,13 @@ class MeshMotion:
         return curve, h_v, redistributed
 
     def _next_mesh(self, state: CellState, res: StepResult, new_curve: ChainCurve, h_v: np.ndarray,
-                   lagrangian: bool, redistributed: bool) -> CellMesh:
+                   lagrangian: bool, redistributed: bool, markers: np.ndarray | None = None) -> CellMesh:
         """The mesh after the step, bounded by ``new_curve``: the old triangulation moved
         (with the material when ``lagrangian``, else by harmonic extension) while the chain
         keeps its edges and the moved triangles stay good; otherwise a new gmsh mesh at the
         vertex spacing ``h_v`` (counted in ``n_remeshes``), its distorted curved elements
-        relaxed. A cell with memory re-meshes whenever its chain was ``redistributed``.
+        relaxed, with a conforming nucleus's interface ``markers`` (moved) as element edges.
+        A cell with memory re-meshes whenever its chain was ``redistributed``.
         Raises :class:`oracle.mesh.MeshError` when even the new mesh is distorted (the
         driver then retries the step smaller)."""
         dt = res.dt
@@ -257,10 +265,12 @@ class MeshMotion:
                 except MeshError:
                     pass
         if mesh is None:
-            size_points = None
-            if history and state.phase is not None and not self.material.homogeneous:
+            size_points = interface = None
+            if self.conforming_nucleus and markers is not None:
+                interface = (markers, np.full(markers.shape[1], self.res.interface_factor * self.res.h))
+            elif history and state.phase is not None and not self.material.homogeneous:
                 size_points = self._interface_points(state.mesh.p + dt * res.u_vertices, state.mesh.t, state.phase)
-            mesh = self._mesh(new_curve, h_v, size_points)
+            mesh = self._mesh(new_curve, h_v, size_points, interface)
             self.n_remeshes += 1
             mesh = self._relax_curved_elements(mesh)
             # still distorted: refuse the step (the driver retries it smaller)

@@ -63,8 +63,14 @@ class Resolution:
     # the Maxwell law's time integration (oracle.kinematics.SCHEMES): backward Euler, or
     # the second-order exponential update ("exponential"; the surface moves first order)
     time_scheme: str = "euler"
+    # a compound cell's nucleus: whole elements chosen at each remesh ("staircase"), or an
+    # interface polyline kept as element edges and re-embedded at each remesh
+    # ("conforming", oracle.nucleus)
+    nucleus_mesh: str = "staircase"
 
     def __post_init__(self):
+        if self.nucleus_mesh not in ("staircase", "conforming"):
+            raise ValueError(f"nucleus_mesh must be 'staircase' or 'conforming', got {self.nucleus_mesh!r}")
         if self.time_scheme not in SCHEMES:
             raise ValueError(f"time_scheme must be one of {SCHEMES}, got {self.time_scheme!r}")
         if self.remesh_transfer not in ("straight", "curved"):
@@ -108,7 +114,8 @@ class Resolution:
         return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
-_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme", "spline_near_bodies")
+_ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme", "spline_near_bodies",
+                    "nucleus_mesh")
 
 
 def run_settings(resolution: dict, objective_rate: str) -> dict:

@@ -171,6 +171,8 @@ class CellSolver(MeshMotion):
             xq = self._quadrature_points(mesh, geo)
             W = geo["W"]
             centre = np.array([0.0, float(np.sum(xq[1] * W) / np.sum(W))])
+            if self.conforming_nucleus:
+                return self._conforming_start(mesh, centre)
             if self.material.radius < 1.0 and not self.material.homogeneous:
                 # a mesh with size interface_factor × h along the sphere, then the phase on
                 # it, and the interface markers (four per element edge along it)
@@ -195,6 +197,30 @@ class CellSolver(MeshMotion):
             fraction = float(np.sum(phase * W) / np.sum(W))
         return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase,
                          phase_fraction=fraction if phase is not None else float("nan"), markers=markers)
+
+    def _conforming_start(self, mesh: CellMesh, centre: np.ndarray) -> CellState:
+        """The start of a compound cell with a conforming nucleus: the sphere's polyline
+        (:func:`oracle.nucleus.sphere_interface`, at interface_factor × h) as element edges
+        of a new mesh of ``mesh``'s surface, the phase exactly the elements inside it, the
+        polyline as the markers."""
+        from .nucleus import sphere_interface
+
+        h_i = self.res.interface_factor * self.res.h
+        I = sphere_interface(self.material.radius, float(centre[1]), h_i)
+        mesh = self._mesh(mesh.curve, self.target_spacing(mesh.curve, None), interface=(I, np.full(I.shape[1], h_i)))
+        geo = self.space(mesh).geometry(mesh.p, mesh.mid)
+        mesh._cache["geo"] = geo
+        phase = self._conforming_phase(mesh, geo, I)
+        fraction = float(np.sum(phase * geo["W"]) / np.sum(geo["W"]))
+        return CellState(mesh=mesh, t=0.0, volume0=mesh.volume(), phase=phase, phase_fraction=fraction, markers=I)
+
+    def _conforming_phase(self, mesh: CellMesh, geo, I: np.ndarray) -> np.ndarray:
+        """φ (ne, nq) of a mesh whose elements do not straddle the polyline ``I``: 1 for
+        the elements whose vertex centroid lies inside it."""
+        from .nucleus import inside
+
+        xc = mesh.p[:, mesh.t].mean(axis=1)  # (2, ne)
+        return np.repeat(inside(xc, I).astype(float)[:, None], geo["W"].shape[1], axis=1)
 
     def _quadrature_points(self, mesh: CellMesh, geo) -> np.ndarray:
         """(2, ne, nq) positions of a mesh's quadrature points (on its curved elements)."""
@@ -608,6 +634,10 @@ class CellSolver(MeshMotion):
         u = np.einsum("km,dkm->dm", lam, res.u_vertices[:, state.mesh.t[:, tri]])
         mk = mk + dt * u
         mk[0, [0, -1]] = 0.0
+        if self.conforming_nucleus:
+            from .nucleus import regular_interface
+
+            return regular_interface(mk, self.res.interface_factor * self.res.h)
         seg = np.hypot(*np.diff(mk, axis=1))
         long = np.flatnonzero(seg > 0.25 * self.res.interface_factor * self.res.h)
         if len(long):
@@ -655,6 +685,8 @@ class CellSolver(MeshMotion):
         # distance of their centroids), so the staircase follows the moving interface
         # instead of re-sampling the previous staircase (which makes entry times jump by 7 %
         # between nearby viscosities)
+        if phase is not None and markers is not None and self.conforming_nucleus:
+            return out[..., :w], out[..., w:w + 5], self._conforming_phase(new, geo_new, markers)
         rank = None
         if phase is not None and markers is not None:
             xc = np.sum(xq * geo_new["W"], axis=2) / np.sum(geo_new["W"], axis=1)
