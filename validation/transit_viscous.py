@@ -9,7 +9,8 @@ case name, so an interrupted run resumes):
 * ``refine``: the viscous run at μ_plasma = 1e-3 Pa·s under h/2 and dt/2;
 * ``a1``: μ_plasma = 0.5e-3 and 5e-3 Pa·s, gap 50 and 200 nm, on that cell and on the
   Fig. 12 A cell (R_cell 4 µm, R_min 3 µm, a 5 µm, γ 31 pN/µm, ΔP 40 Pa, no fMLP:
-  G = 185 Pa, μ = 30.8 Pa·s);
+  G = 185 Pa, μ = 30.8 Pa·s) and the same cell at R_min 2 µm (with the lubrication reduction
+  and μ_plasma = 1e-5 Pa·s beside it);
 * ``default``: the base cell at default resolution, and its h/2 and dt/2, both models;
 * ``a1_default``: μ_plasma = 5e-3 Pa·s, gap 50 and 200 nm on the base cell at default
   resolution;
@@ -39,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +57,7 @@ JSON = OUT / "transit_viscous.json"
 BASE = TransitGroups(0.75, 2.19, 0.28)
 EDGE = TransitGroups(0.75, 44.2, 0.28, G_star=8.0)
 FIG12 = TransitSI(R_cell=4e-6, R_min=3e-6, a=5e-6, gamma=31e-6, mu=30.8, G=185.0, delta_P=40.0, R_capillary=5e-6)
+FIG12_R2 = replace(FIG12, R_min=2e-6)  # the narrowest constriction of the paper's Fig. 12 A
 
 
 def cases():
@@ -108,12 +111,15 @@ def cases():
     for key, res in (("coarse", coarse), ("default", default), ("default_dt/2", default.refined(1.0, 0.5))):
         c[f"edge_inviscid_{key}"] = dict(part="edge", params=EDGE, res=res, kw={})
         c[f"edge_mu0.001_{key}"] = dict(part="edge", params=EDGE, res=res, kw=dict(plasma="viscous", mu_plasma=1e-3))
-    c["fig12_inviscid"] = dict(part="a1", params=FIG12, res=coarse, kw={})
-    for mu in (1e-3, 0.5e-3, 5e-3):
-        c[f"fig12_mu{mu:g}"] = dict(part="a1", params=FIG12, res=coarse, kw=dict(plasma="viscous", mu_plasma=mu))
-    for gap in (50e-9, 200e-9):
-        c[f"fig12_gap{gap * 1e9:g}nm"] = dict(part="a1", params=FIG12, res=coarse,
-                                             kw=dict(plasma="viscous", mu_plasma=1e-3, gap=gap))
+    for cell, params in (("fig12", FIG12), ("fig12r2", FIG12_R2)):
+        c[f"{cell}_inviscid"] = dict(part="a1", params=params, res=coarse, kw={})
+        for mu in (1e-3, 0.5e-3, 5e-3):
+            c[f"{cell}_mu{mu:g}"] = dict(part="a1", params=params, res=coarse, kw=dict(plasma="viscous", mu_plasma=mu))
+        for gap in (50e-9, 200e-9):
+            c[f"{cell}_gap{gap * 1e9:g}nm"] = dict(part="a1", params=params, res=coarse,
+                                                  kw=dict(plasma="viscous", mu_plasma=1e-3, gap=gap))
+    c["fig12r2_lubrication"] = dict(part="a1", params=FIG12_R2, res=coarse, kw=dict(plasma="lubrication"))
+    c["fig12r2_mu1e-05"] = dict(part="a1", params=FIG12_R2, res=coarse, kw=dict(plasma="viscous", mu_plasma=1e-5))
     c.update(lubrication_cases(coarse, default))
     return c
 
@@ -296,7 +302,8 @@ def _lubrication_section(rows: dict) -> list[str]:
              ("base", "coarse", 200, "base_gap200nm_mu1e-05", "base_lubrication_gap200nm", None),
              ("base", "default", 100, "base_mu1e-05_default", "base_lubrication_default", "base_inviscid_default"),
              ("fig12", "coarse", 100, "fig12_mu1e-05", "fig12_lubrication", "fig12_inviscid"),
-             ("fig12", "default", 100, "fig12_mu1e-05_default", "fig12_lubrication_default", "fig12_inviscid_default")]
+             ("fig12", "default", 100, "fig12_mu1e-05_default", "fig12_lubrication_default", "fig12_inviscid_default"),
+             ("fig12r2", "coarse", 100, "fig12r2_mu1e-05", "fig12r2_lubrication", "fig12r2_inviscid")]
     for cell, res, gp, vk, lk, ik in pairs:
         v, lu, iv = _row(rows, vk).get("T_star"), _row(rows, lk).get("T_star"), _row(rows, ik).get("T_star")
         if v and lu:
@@ -342,6 +349,8 @@ def report():
          "plasma in one linear system per step, plasma remeshed every step, no-slip wall at the gap "
          "outside the contact surface, inlet traction ΔP, outlet 0. Coarse resolution unless noted.", "",
          "The reading of these numbers is in docs/plasma.md (\"What it measures\").", "",
+         "Oracle version of the runs: " + ", ".join(sorted({str(r.get("oracle_version")) for r in rows.values()}))
+         + ".", "",
          "- T* (the oracle's definition): first contact to the contact ring reaching the throat or the "
          "loss of contact; for the inviscid reduction, first contact to its expulsion/throat rule "
          "(oracle/experiments/transit.py).",
@@ -351,7 +360,8 @@ def report():
          "Cells: *base* R* = 0.75, a* = 2.19, γ* = 0.28, Newtonian (μ_cell = 30.8 Pa·s, ΔP = 40 Pa, "
          "R_cell = 4 µm); *fig12* the Fig. 12 A cell: R_cell 4 µm, R_min 3 µm (R* = 0.75), a 5 µm "
          "(a* = 1.25), γ 31 pN/µm (γ* = 0.258), ΔP 40 Pa, no fMLP: G = 185 Pa (G* = 4.63), "
-         "μ = 30.8 Pa·s, corotational Maxwell law.", "",
+         "μ = 30.8 Pa·s, corotational Maxwell law; *fig12r2* the same cell at the narrowest constriction of "
+         "Fig. 12 A, R_min 2 µm (R* = 0.5, γ* = 0.39).", "",
          "## All runs", "",
          "| case | plasma | μ_plasma (Pa·s) | gap (nm) | resolution | status | T* | T*_paper | steps | wall (s) | volume drift | relaxed edges |",
          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -394,7 +404,7 @@ def report():
           + ".", "",
           "| cell | μ_plasma (mPa·s) | gap (nm) | T* | vs 1 mPa·s, 100 nm | T*_paper | vs 1 mPa·s, 100 nm |",
           "|---|---|---|---|---|---|---|"]
-    for cell in ("base", "fig12"):
+    for cell in ("base", "fig12", "fig12r2"):
         ref = _row(rows, f"{cell}_mu0.001")
         for key, mu, gp in ((f"{cell}_mu0.0005", 0.5, 100), (f"{cell}_mu0.001", 1, 100), (f"{cell}_mu0.005", 5, 100),
                             (f"{cell}_gap50nm", 1, 50), (f"{cell}_gap200nm", 1, 200)):
