@@ -40,7 +40,7 @@ from ..effects import Effects, components
 from ..geometry import Constriction
 from ..materials import DEFAULT_RATE, check_rate
 from ..mesh import sphere_curve
-from ..solver import CellSolver, Decision, Resolution, SolverError, StepInfo, run_settings, simulate
+from ..solver import CellSolver, Decision, Resolution, SolverError, run_settings, simulate
 from ..status import Status
 from ..units import ParameterError, TransitGroups, TransitSI, si_to_transit, transit_to_si
 from .loads import LubricationPressure, TransitPressure
