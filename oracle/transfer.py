@@ -9,20 +9,18 @@ import math
 import numpy as np
 
 from .fem import reference
+from .nucleus import inside
 
 
 def _signed_depth(x: np.ndarray, curve: np.ndarray) -> np.ndarray:
     """Signed distance of points x (2, m) of the (r, z) half-plane from a curve (2, k)
     running from the axis to the axis: positive inside the region it bounds with the axis."""
-    from matplotlib.path import Path
-
     a, b = curve[:, :-1], curve[:, 1:]
     ab = b - a
     L2 = np.maximum(np.sum(ab**2, axis=0), 1e-300)
     s = np.clip(((x[0][:, None] - a[0]) * ab[0] + (x[1][:, None] - a[1]) * ab[1]) / L2, 0.0, 1.0)
     d = np.hypot(x[0][:, None] - a[0] - s * ab[0], x[1][:, None] - a[1] - s * ab[1]).min(axis=1)
-    inside = Path(np.concatenate([curve, curve[:, :1]], axis=1).T).contains_points(x.T)
-    return np.where(inside, d, -d)
+    return np.where(inside(x, curve), d, -d)
 
 
 def _whole_elements(phase_q: np.ndarray, W: np.ndarray, fraction: float = float("nan"),

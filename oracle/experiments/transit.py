@@ -214,10 +214,9 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
                             effects=effects)
     L = params.R_cell
     S = params.delta_P  # stress unit; time unit mu / delta_P, so t_scaled = T*
-    if plasma == "lubrication":
-        gap = _checked_gap(params, gap)
-    solver, state = _inviscid_start(params, res, load_ramp, effects, objective_rate,
-                                    gap=gap if plasma == "lubrication" else None)
+    wall_gap = _checked_gap(params, gap) if plasma == "lubrication" else None  # m; the inviscid rule has none
+    solver, state = _inviscid_start(params, res, load_ramp, effects, objective_rate, gap=wall_gap)
+    plasma_fields = dict(plasma=plasma, gap=float("nan") if wall_gap is None else wall_gap)
     V0 = state.volume0
     decide = _throat_rule(expulsion_ratio, blocked_speed, blocked_steps, t_star_max)
     cfl_factor = _expulsion_boost(boost_onset, cfl_boost)
@@ -226,8 +225,7 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
         state, log, decision, last = simulate(solver, state, decide, dt0=dt0, on_step=on_step, cfl_factor=cfl_factor)
     except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
         return _failed(params, groups, res, t_wall, f"{type(exc).__name__}: {exc}", objective_rate,
-                       effects=effects.changed(), plasma=plasma,
-                       gap=gap if plasma == "lubrication" else float("nan"))
+                       effects=effects.changed(), **plasma_fields)
     h = log.arrays()
     decision = _snap_through(decision, h, snap_speed)
     T_s = _throat_time(h, decision)
@@ -240,7 +238,7 @@ def run_transit(params: TransitSI | TransitGroups, resolution: str | Resolution 
         T=T_s * time_unit if passed else float("nan"), T_star=T_s if passed else float("nan"),
         groups=groups, params=params, steps=len(h["t"]) - 1, wall_s=time.perf_counter() - t_wall,
         volume_drift=vol_drift, resolution=res.as_dict(), histories=hist, fold_repairs=solver.n_fold_repairs,
-        objective_rate=objective_rate, plasma=plasma, gap=gap if plasma == "lubrication" else float("nan"),
+        objective_rate=objective_rate, **plasma_fields,
     )
 
 
