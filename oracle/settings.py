@@ -114,6 +114,22 @@ class Resolution:
         return {k: v for k, v in self.__dict__.items() if not (k in _ADDED_SINCE_050 and v == fields[k].default)}
 
 
+def with_nucleus_mesh(resolution: "str | Resolution", effects, nucleus_mesh: str,
+                      experiment: str = "transit") -> "str | Resolution":
+    """The resolution of a run of a cell with ``effects`` (:class:`oracle.effects.Effects`)
+    whose nucleus, if it has one, is meshed as ``nucleus_mesh`` ("staircase" or
+    "conforming"): the settings :meth:`Resolution.resolve` gives for ``experiment`` with
+    that nucleus mesh, or ``resolution`` itself when the cell has no nucleus or the mesh
+    is the one it already names (runs without a nucleus keep their settings and keys).
+    Raises ValueError for another ``nucleus_mesh``."""
+    if nucleus_mesh not in ("staircase", "conforming"):
+        raise ValueError(f"nucleus_mesh must be 'staircase' or 'conforming', got {nucleus_mesh!r}")
+    if effects is None or not effects.nucleus:
+        return resolution
+    res = Resolution.resolve(resolution, experiment)
+    return resolution if res.nucleus_mesh == nucleus_mesh else replace(res, nucleus_mesh=nucleus_mesh)
+
+
 _ADDED_SINCE_050 = ("long_edge_ratio", "short_edge_ratio", "remesh_transfer", "time_scheme", "spline_near_bodies",
                     "nucleus_mesh")
 

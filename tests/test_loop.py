@@ -339,6 +339,30 @@ def test_synthetic_aspiration_with_two_pipettes():
     assert d.t[d.R_p == 1.5e-6].max() > d.t[d.R_p == 2e-6].max()
 
 
+def test_the_loops_nucleus_is_meshed_conforming_and_other_runs_keep_their_settings():
+    from oracle.settings import Resolution, with_nucleus_mesh
+
+    nuc = _effects("nucleus_rel", 9.0)
+    assert with_nucleus_mesh("coarse", Effects(), "conforming") == "coarse"  # no nucleus: the name as given
+    assert with_nucleus_mesh("coarse", nuc, "staircase") == "coarse"
+    res = with_nucleus_mesh("coarse", nuc, "conforming")
+    assert res.nucleus_mesh == "conforming" and res.h == Resolution.resolve("coarse").h
+    assert with_nucleus_mesh("coarse", nuc, "conforming", "indent").contact_factor == Resolution.resolve(
+        "coarse", "indent").contact_factor
+    with pytest.raises(ValueError, match="nucleus_mesh"):
+        with_nucleus_mesh("coarse", nuc, "voxels")
+    # the jobs the forward model would run (collected, not run)
+    d = synthetic_aspiration(mu=MU, resolution="coarse", pressures=(100.0,), n_times=3, seed=2)
+    x = np.array([math.log(MU), math.log(27e-6), 9.0])
+    for effects, want in (((), "coarse"), (("nucleus_rel",), "conforming")):
+        fwd = Forward(d, effects, resolution="coarse")
+        fwd._collect = {}
+        fwd.predict(x[: len(fwd.names)], d)
+        (job,) = fwd._collect.values()
+        got = job[1]["resolution"]
+        assert (got if isinstance(got, str) else got.nucleus_mesh) == want
+
+
 # the fMLP-level case, small: two levels, 4 samples per stroke, 40 steps per stroke
 INDENT_STEPS = 40
 

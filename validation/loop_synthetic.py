@@ -89,6 +89,7 @@ def _one(task):
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from inference.loop import LEVEL_EFFECTS, SYNTHETIC_SIZES, run_loop, synthetic_indentation
+    from inference.loop.forward import NUCLEUS_MESH
     from oracle import __version__
 
     kind, effect, seed, data_res, fit_res, disc, n_times, carry = task
@@ -120,7 +121,8 @@ def _one(task):
                heldout_rms_after=rep["after"]["errors_heldout"]["rms_std"], n_fe=rep["n_fe"],
                wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]},
                explained={c["effect"]: c.get("explained") for c in rep["candidates"]},
-               rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"), oracle_version=__version__)
+               rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"), oracle_version=__version__,
+               nucleus_mesh=NUCLEUS_MESH)
     if kind == "effect" and rep["chosen"] == effect:
         p = rep["after"]["params"][effect]
         out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
@@ -317,6 +319,8 @@ def main():
             est += f" (at `{fr}` {r['estimate_uncorrected']:.3g}{how})"
         ff = r.get("fine_fit")
         ref = f"{ff['estimate']:.3g} [{ff['lo95']:.3g}, {ff['hi95']:.3g}]" if ff else ""
+        if r["effect"] == "nucleus_rel":
+            est += f" ({r.get('nucleus_mesh', 'staircase')} nucleus)"
         close = [v["effect"] for v in r.get("rivals", []) if not v["distinguished"]]
         if close:
             est += f" (as good: {', '.join(close)})"

@@ -12,6 +12,7 @@ from oracle.effects import Effects
 from oracle.experiments.aspiration import aspirate, entry_threshold
 from oracle.experiments.recovery import run_recovery
 from oracle.experiments.transit import run_transit
+from oracle.settings import with_nucleus_mesh
 from oracle.units import TransitSI
 from oracle.experiments.indent import IndentProtocol, run_indent
 
@@ -23,6 +24,10 @@ from .measurements import CONDITIONS, INDENT_KINDS, Measurements
 OTHER_KINDS = ("threshold_dP", "recovery_s", "transit_s")
 # the candidates the indentation emulator can run: it takes λ = μ/G as an input
 EMULATED_EFFECTS = ("lambda_fmlp", "relaxation_time")
+# how the loop meshes a viscous nucleus (oracle.settings.Resolution.nucleus_mesh): its interface
+# kept as element edges, the compound drop within 0.8 % of its closed form at default
+# (docs/validation/compound_drop.md; whole elements, "staircase": 3.4 %)
+NUCLEUS_MESH = "conforming"
 
 
 @dataclass
@@ -64,6 +69,7 @@ class Forward:
     # runs: the paper's cell in the capillary of R_cap = 1.25 R_cell it was trained on
     transit_emulator: object = None
     workers: int = 1
+    nucleus_mesh: str = NUCLEUS_MESH  # "conforming" or "staircase"
     _collect: dict | None = field(default=None, repr=False, compare=False)
 
     @property
@@ -202,7 +208,7 @@ class Forward:
                self._key_effects(eff))
         t, Lp, mu_app, status, reason = self._run(key, ("aspiration", dict(
             R_p=R_p, R_cell=R_cell, dP=dP, mu=mu_run, gamma=gamma, G=G, edge=self.edge, effects=eff,
-            resolution=self.resolution)))
+            resolution=self._res(eff))))
         # time-scale similarity of the liquid drop: t ∝ μ^{1/(1−b)}
         k = (mu / self.mu_ref) ** (1.0 / (1.0 - eff.shear_b)) if scal else 1.0
         return t * k, Lp, mu_app * k, status
@@ -218,8 +224,14 @@ class Forward:
             # one emulator call per level and parameter point, not one per force row
             self._cache[key] = self._indent_emulated(R_cell, eff.viscosity(mu, G), gamma, G, eff)
         return self._run(key, ("indentation", dict(G=G, mu=mu, gamma=gamma, R_cell=R_cell,
-                                                   resolution=self.indent_resolution,
+                                                   resolution=self._res(eff, "indent"),
                                                    steps_per_stroke=self.indent_steps, effects=eff)))
+
+    def _res(self, eff, experiment: str = "transit"):
+        """The resolution of a run of a cell with ``eff`` (:func:`oracle.settings.with_nucleus_mesh`):
+        ``indent_resolution`` for indentation, else ``resolution``, with this model's nucleus mesh."""
+        name = self.indent_resolution if experiment == "indent" else self.resolution
+        return with_nucleus_mesh(name, eff, self.nucleus_mesh, experiment)
 
     def _run(self, key, job):
         """The cached result of the FE run ``job`` (:func:`execute`), made now unless this
@@ -282,7 +294,7 @@ class Forward:
         # run_recovery applies the relaxation-time factors itself: the cell's own μ
         return k * self._run(key, ("recovery", dict(R_cell=d.R_cell[i], aspect0=d.aspect0[i],
                                                     aspect_end=d.aspect_end[i], mu=mu_run if math.isinf(G) else mu,
-                                                    gamma=gamma, G=G, effects=eff, resolution=self.resolution)))
+                                                    gamma=gamma, G=G, effects=eff, resolution=self._res(eff))))
 
     def _transit_s(self, d, i, mu, gamma, G, p):
         """The transit time (s), first to last contact, through the row's constriction
@@ -296,7 +308,7 @@ class Forward:
             return self._transit_emulated(d, i, eff.viscosity(mu, G), gamma, G, eff)[0]
         si = TransitSI(R_cell=d.R_cell[i], R_min=d.R_min[i], a=d.a[i], gamma=gamma, mu=mu_run, G=G,
                        delta_P=d.dP[i], R_capillary=d.R_cap[i])
-        return k * self._run(key, ("transit", dict(params=si, resolution=self.resolution, effects=eff)))
+        return k * self._run(key, ("transit", dict(params=si, resolution=self._res(eff), effects=eff)))
 
     def _transit_emulated(self, d, i, mu, gamma, G, eff):
         """(T s, sd of log T) of a transit row from the transit emulator: the median
