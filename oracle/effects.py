@@ -16,7 +16,9 @@ physical ingredient of the oracle, not a correction of its outputs:
   a compound cell (Kan et al. 1998; Tran-Son-Tay et al. 1998), a concentric nucleus with
   viscosity μ_n = ratio × μ and relaxation time λ_n = ratio × λ, i.e. its own modulus
   G_n = μ_n/λ_n (:class:`oracle.materials.Compound`). Off when the radius is 0 or both
-  ratios are 1.
+  ratios are 1. With ``shear_b`` both phases thin by the one power law, the nucleus
+  keeping its ratio (Hochmuth et al. 1993 found the viscosity falling as the deformation
+  does, and asked for models of two or more fluids).
 
 * ``lambda_fmlp`` (exponent β), with ``fmlp_M`` (the run's fMLP concentration, M) and
   ``lambda_fmlp_ref_M``: a relaxation time that rises with stimulation (Worthen 1989: the
@@ -160,9 +162,6 @@ def components(mu: float, G: float, gamma: float, effects: Effects | None, stres
     e = effects or Effects()
     time_ref = mu / stress_ref
     G_s = G / stress_ref if math.isfinite(G) else math.inf
-    if e.nucleus and e.shear_b > 0.0:
-        raise ParameterError("a shear-thinning compound cell is not implemented: switch on the nucleus or "
-                             "shear-thinning, not both")
     if e.network_G > 0.0 and (e.nucleus or e.shear_b > 0.0):
         raise ParameterError("a transient network with shear-thinning or a nucleus is not implemented: switch on "
                              "network_G or shear_b / the nucleus, not both")
@@ -171,7 +170,7 @@ def components(mu: float, G: float, gamma: float, effects: Effects | None, stres
         G_n = mu_n / e.nucleus_lambda_ratio * G_s if math.isfinite(G_s) else math.inf
         # nucleus radius as a fraction of the resting cell radius, √(area0/4π) scaled
         material = Compound(1.0, G_s, e.nucleus_radius * math.sqrt(area0 / (4.0 * math.pi)), mu_n, G_n,
-                            objective_rate)
+                            objective_rate, e.shear_b, e.shear_rate_ref * time_ref)
     elif e.shear_b > 0.0:
         material = ShearThinning(1.0, G_s, e.shear_b, e.shear_rate_ref * time_ref, rate=objective_rate)
     elif e.network_G > 0.0:

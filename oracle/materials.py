@@ -582,6 +582,13 @@ class Compound(BulkLaw):
     and φ is exact. The step coefficients are :class:`Maxwell`'s with each element's μ and G
     (linear in φ, which is 0 or 1).
 
+    Shear-thinning (``b`` > 0, Tsai, Frank & Waugh 1993, as :class:`ShearThinning`): both
+    phases thin with the local equivalent shear rate by one law, the nucleus keeping its
+    ratio to the cytoplasm, μ(γ̇, φ) = [μ + (μ_nucleus − μ) φ] (γ̇_s/rate_ref)^(−b) with
+    γ̇_s = √(γ̇² + rate_floor²); λ = μ(γ̇, φ)/G per phase. The solver iterates each step
+    (Picard) as for :class:`ShearThinning`. ``b`` = 0 is the Newtonian-viscosity compound
+    cell exactly.
+
     Limits: ``radius`` = 0, or a nucleus equal to the cytoplasm, is the homogeneous cell
     exactly (φ does not enter); ``radius`` beyond the cell is a homogeneous cell of the
     nucleus's properties.
@@ -593,9 +600,20 @@ class Compound(BulkLaw):
     mu_nucleus: float
     G_nucleus: float
     rate: str = DEFAULT_RATE
+    b: float = 0.0
+    rate_ref: float = 1.0
+    rate_floor: float | None = None
 
     has_history = True
     phase_dependent = True
+
+    @property
+    def rate_dependent(self) -> bool:
+        return self.b > 0.0
+
+    @property
+    def floor(self) -> float:
+        return 1e-3 * self.rate_ref if self.rate_floor is None else self.rate_floor
 
     def __post_init__(self):
         check_rate(self.rate)
@@ -607,6 +625,10 @@ class Compound(BulkLaw):
         if math.isfinite(self.G) != math.isfinite(self.G_nucleus) or not (self.G > 0 and self.G_nucleus > 0):
             raise ValueError("cytoplasm and nucleus moduli must both be positive, and both finite (Maxwell) or both "
                              f"infinite (Newtonian); got G = {self.G!r}, G_nucleus = {self.G_nucleus!r}")
+        if not (0.0 <= self.b < 1.0):
+            raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
+        if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
+            raise ValueError(f"rate_ref must be positive and finite, got {self.rate_ref!r}")
 
     def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
         return convect_stress(tau, grad, dt, self.rate)
@@ -622,9 +644,13 @@ class Compound(BulkLaw):
         return (d < self.radius).astype(float)
 
     def viscosity(self, grad, phase=None):
-        if phase is None:
-            return self.mu
-        return self.mu + (self.mu_nucleus - self.mu) * phase
+        """μ at the points of ``phase`` (the cytoplasm's without it), at the rates of
+        ``grad`` (..., 5) when shear-thinning (``None``: at the reference rate)."""
+        mu = self.mu if phase is None else self.mu + (self.mu_nucleus - self.mu) * phase
+        if grad is None or self.b == 0.0:
+            return mu
+        g = np.sqrt(shear_rate(grad) ** 2 + self.floor ** 2)
+        return mu * (g / self.rate_ref) ** (-self.b)
 
     def coefficients(self, dt: float, grad, phase=None):
         """(μ_eff, β) per point, as :meth:`ShearThinning.coefficients`."""
@@ -640,5 +666,6 @@ class Compound(BulkLaw):
 
     def scaled(self, stress_ref: float, time_ref: float, length_ref: float = 1.0) -> "Compound":
         s = stress_ref * time_ref
+        floor = None if self.rate_floor is None else self.rate_floor * time_ref
         return Compound(self.mu / s, self.G / stress_ref, self.radius / length_ref, self.mu_nucleus / s,
-                        self.G_nucleus / stress_ref, self.rate)
+                        self.G_nucleus / stress_ref, self.rate, self.b, self.rate_ref * time_ref, floor)

@@ -326,12 +326,13 @@ class CellSolver(MeshMotion):
             if self.material.phase_dependent:
                 return self._step(state, dt, self.material.coefficients(dt, None, state.phase))
             return self._step(state, dt, None)
-        g = state.grad
+        g, law = state.grad, self.material
+        phase = (state.phase,) if law.phase_dependent else ()
         for it in range(1, self.picard_max + 1):
-            coef = self.material.coefficients(dt, g)
+            coef = law.coefficients(dt, g, *phase)
             res = self._step(state, dt, coef)
-            mu_used = np.broadcast_to(self.material.viscosity(g), res.grad.shape[:-1])
-            change = float(np.max(np.abs(np.log(self.material.viscosity(res.grad) / mu_used))))
+            mu_used = np.broadcast_to(law.viscosity(g, *phase), res.grad.shape[:-1])
+            change = float(np.max(np.abs(np.log(law.viscosity(res.grad, *phase) / mu_used))))
             if change < self.picard_tol:
                 break
             g = res.grad  # the error contracts by about b per iteration

@@ -177,6 +177,28 @@ def test_a_viscous_nucleus_slows_the_entry_and_shifts_it_late():
     assert np.interp(f * rn.t_star[-1], rn.t_star, rn.Lp) > np.interp(f * r1.t_star[-1], r1.t_star, r1.Lp)
 
 
+def test_shear_thinning_compound_limits_and_behaviour():
+    """Both phases thin by one law (Compound with b > 0): a nucleus of no size is
+    ShearThinning to the bit, one enclosing the cell ShearThinning of its viscosity; the
+    nucleus raises the apparent viscosity, and the cell still thins (μ_app falls with ΔP)."""
+    thin = ShearThinning(1.0, math.inf, 0.3, 1.0)
+    assert _entry(Compound(1.0, math.inf, 0.0, 10.0, math.inf, b=0.3, rate_ref=1.0)) == _entry(thin)
+    assert _entry(Compound(1.0, math.inf, 2.0, 3.0, math.inf, b=0.3, rate_ref=1.0)) == pytest.approx(
+        _entry(ShearThinning(3.0, math.inf, 0.3, 1.0)), rel=1e-8)
+    # a cell of 4.25 µm in a 2 µm pipette at 80 and 320 Pa (μ 100 Pa·s at 1/s, γ 27 pN/µm)
+    cells = dict(thin=Effects(shear_b=0.3), nucleus=Effects(nucleus_radius=0.6, nucleus_mu_ratio=10.0),
+                 compound=Effects(shear_b=0.3, nucleus_radius=0.6, nucleus_mu_ratio=10.0))
+    mu_app = {(k, dP): aspirate(2e-6, 4.25e-6, dP, 100.0, 27e-6, effects=e, resolution="coarse").mu_app
+              for k, e in cells.items() for dP in (80.0, 320.0)}
+    for dP in (80.0, 320.0):
+        assert mu_app["compound", dP] > 1.5 * mu_app["thin", dP]  # the nucleus slows the thinning cell
+    # a Newtonian nucleus leaves μ_app nearly independent of ΔP (measured 1.03); thinning halves it
+    # over the fourfold pressure with the nucleus or without (measured 1.89 / 1.96)
+    assert mu_app["nucleus", 80.0] / mu_app["nucleus", 320.0] < 1.15
+    for k in ("thin", "compound"):
+        assert mu_app[k, 80.0] / mu_app[k, 320.0] > 1.6
+
+
 def test_compound_drop_relaxes_at_its_closed_form_rate():
     """l = 2 relaxation of a drop with a core ten times as viscous (q = 0.6): the closed
     form of oracle.theory (derived in validation/drop_theory.py), approached from below as h
@@ -206,9 +228,14 @@ def test_components_build_the_compound_cell():
     # the nucleus radius is a fraction of the resting cell's, whatever the length unit
     m2, _, _ = components(100.0, 400.0, 27e-6, e, stress_ref=50.0, length_ref=2e-6, area0=16 * math.pi)
     assert m2.radius == pytest.approx(1.2)
-    with pytest.raises(ParameterError, match="not both"):
-        components(100.0, math.inf, 27e-6, Effects(shear_b=0.3, nucleus_radius=0.6, nucleus_mu_ratio=3.0),
-                   stress_ref=50.0, length_ref=4e-6, area0=4 * math.pi)
+    # shear-thinning and a nucleus: one compound law, the reference rate in scaled units (time_ref = μ/stress_ref)
+    m3, _, _ = components(100.0, math.inf, 27e-6, Effects(shear_b=0.3, shear_rate_ref=0.5, nucleus_radius=0.6,
+                                                          nucleus_mu_ratio=3.0),
+                          stress_ref=50.0, length_ref=4e-6, area0=4 * math.pi)
+    assert isinstance(m3, Compound) and m3.rate_dependent and (m3.b, m3.rate_ref) == pytest.approx((0.3, 0.5 * 2.0))
+    assert not m.rate_dependent
+    with pytest.raises(ValueError, match="power-law index"):
+        Compound(1.0, math.inf, 0.6, 3.0, math.inf, b=1.0)
     with pytest.raises(ValueError, match="both finite"):
         Compound(1.0, 5.0, 0.6, 3.0, math.inf)
 

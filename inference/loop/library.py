@@ -116,7 +116,7 @@ LIBRARY_NAMES = tuple(c.name for c in LIBRARY)
 
 def compatible(names) -> bool:
     """Whether the oracle can run the candidates ``names`` together (each at its step; a
-    shear-thinning compound cell, or a network with either, is not implemented)."""
+    network with shear-thinning or a nucleus is not implemented)."""
     from oracle.effects import components
     from oracle.units import ParameterError
 
