@@ -40,6 +40,12 @@ import numpy as np  # noqa: E402
 from validation._report import OUT, write_outputs  # noqa: E402
 
 MU, R_CELL = 100.0, 4.25e-6
+BASE_PIPETTES = (2.0,)  # µm: the base design's pipette radius
+
+
+def _design(row) -> tuple:
+    """The pipette radii (µm) of a row's data (rows made before the option: the base design)."""
+    return tuple(row.get("pipettes_um", BASE_PIPETTES))
 # the fMLP-level design (lambda_fmlp): force samples per stroke and level, time steps per stroke
 INDENT_PER_STROKE, INDENT_STEPS = 8, 100
 
@@ -54,12 +60,15 @@ def _thickening(mu, dP):
     return Thickening(1.0, math.inf, -0.3, mu / dP)
 
 
-def _aspiration_data(data_res, seed, n_times, **kw):
-    """The aspiration data of a row (L_p(t) at 40–320 Pa, 240 Pa held out, μ = MU): one
-    place for the design, so that ``--part reference`` remakes a row's data exactly."""
+def _aspiration_data(data_res, seed, n_times, pipettes_um=(2.0,), **kw):
+    """The aspiration data of a row (L_p(t) at 40–320 Pa, 240 Pa held out, μ = MU, each
+    pressure with each pipette radius of ``pipettes_um``): one place for the design, so
+    that ``--part reference`` remakes a row's data exactly."""
     from inference.loop import synthetic_aspiration
 
-    return synthetic_aspiration(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times, **kw)
+    R_p = tuple(r * 1e-6 for r in pipettes_um)
+    return synthetic_aspiration(mu=MU, resolution=data_res, heldout=(240.0,), seed=seed, n_times=n_times,
+                                R_p=R_p if len(R_p) > 1 else R_p[0], **kw)
 
 
 def _effects(effect, truth):
@@ -92,7 +101,7 @@ def _one(task):
     from inference.loop.forward import NUCLEUS_MESH
     from oracle import __version__
 
-    kind, effect, seed, data_res, fit_res, disc, n_times, carry = task
+    kind, effect, seed, data_res, fit_res, disc, n_times, carry, pipettes = task
     t0 = time.perf_counter()
     loop_kw = dict(resolution=fit_res, discretisation=disc, carry_mode=carry)
     if kind == "effect" and effect in LEVEL_EFFECTS:
@@ -107,11 +116,12 @@ def _one(task):
         loop_kw.update(G=None, indent_resolution=fit_res, indent_steps=INDENT_STEPS, carry_mode="correct")
     elif kind == "effect":
         truth = SYNTHETIC_SIZES[effect]
-        data = _aspiration_data(data_res, seed, n_times, effects=_effects(effect, truth))
+        data = _aspiration_data(data_res, seed, n_times, pipettes, effects=_effects(effect, truth))
     elif kind == "control":
-        truth, data = None, _aspiration_data(data_res, seed, n_times)
+        truth, data = None, _aspiration_data(data_res, seed, n_times, pipettes)
     else:
-        truth, data = None, _aspiration_data(data_res, seed, n_times, material=_thickening, label="thickening")
+        truth, data = None, _aspiration_data(data_res, seed, n_times, pipettes, material=_thickening,
+                                             label="thickening")
     rep = run_loop(data, **loop_kw)
     top = rep["candidates"][0]
     out = dict(kind=kind, effect=effect, truth=truth, seed=seed, flagged=rep["misfit"]["flagged"],
@@ -122,7 +132,7 @@ def _one(task):
                wall_s=time.perf_counter() - t0, scores={c["effect"]: c["score"] for c in rep["candidates"]},
                explained={c["effect"]: c.get("explained") for c in rep["candidates"]},
                rivals=rep.get("rivals", []), discretisation=rep.get("discretisation"), oracle_version=__version__,
-               nucleus_mesh=NUCLEUS_MESH)
+               nucleus_mesh=NUCLEUS_MESH, pipettes_um=list(pipettes))
     if kind == "effect" and rep["chosen"] == effect:
         p = rep["after"]["params"][effect]
         out.update(estimate=p["median"], lo95_laplace=p["lo95"], hi95_laplace=p["hi95"],
@@ -160,7 +170,8 @@ def reference(row, data_res, disc, n_times):
 
     t0 = time.perf_counter()
     name, truth = row["effect"], row["truth"]
-    data = _aspiration_data(data_res, row["seed"], n_times, effects=_effects(name, truth))
+    data = _aspiration_data(data_res, row["seed"], n_times, tuple(row.get("pipettes_um", BASE_PIPETTES)),
+                            effects=_effects(name, truth))
     fine = Forward(data, (name,), resolution=disc)
     prior = default_prior()
     f = fit(fine, prior, x0=np.array([math.log(MU), math.log(27e-6), truth]))
@@ -189,6 +200,10 @@ def main():
                     help="the noise draws are seeds first-seed .. first-seed + seeds - 1 (of 100 + k for the effects, "
                          "300 + k outside); with --only, rows of other seeds are kept")
     ap.add_argument("--controls", type=int, default=20)
+    ap.add_argument("--pipettes", default="2",
+                    help="pipette radii in µm (comma-separated) of the aspiration rows: every pressure with each. "
+                         "Rows of another design than the base (2 µm) are kept beside the base rows and reported "
+                         "in a section of their own")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--part", choices=["all", "effects", "controls", "reference", "report"], default="all",
                     help="reference: the fine model's own fit of each aspiration effect row's data, added to its row "
@@ -202,7 +217,10 @@ def main():
 
     dr, fr = args.data_resolution, args.fit_resolution
     disc = None if args.discretisation == "none" else args.discretisation
-    common = (dr, fr, disc, args.n_times, args.carry)
+    pipettes = tuple(float(v) for v in args.pipettes.split(",") if v)
+    if not pipettes or any(not 0.5 <= v < R_CELL * 1e6 for v in pipettes):
+        ap.error(f"--pipettes takes radii between 0.5 µm and the cell's {R_CELL * 1e6:g} µm, got {args.pipettes!r}")
+    common = (dr, fr, disc, args.n_times, args.carry, pipettes)
     tasks = []
     if args.part in ("all", "effects"):
         only = [e for e in args.only.split(",") if e]
@@ -232,8 +250,8 @@ def main():
     if args.part == "effects" and args.only:
         # the rows of the other effects (and the outside case) stay as they were
         old = json.loads((OUT / "loop_synthetic_effects.json").read_text())
-        rerun = {(t[1], t[2]) for t in tasks}
-        rows = [r for r in old["rows"] if (r.get("effect"), r.get("seed")) not in rerun]
+        rerun = {(t[1], t[2], t[-1]) for t in tasks}
+        rows = [r for r in old["rows"] if (r.get("effect"), r.get("seed"), _design(r)) not in rerun]
 
     def save(final: bool):
         # each part's rows so far (a run cut short keeps what it finished)
@@ -259,6 +277,9 @@ def main():
         if not all(p.get("complete", True) for p in parts):
             print("warning: a part was cut short; the page reports the runs it finished", flush=True)
             args.incomplete = True
+    # the acceptance counts the base design's rows; rows of another pipette design get a section of their own
+    designs = [r for r in rows if _design(r) != BASE_PIPETTES]
+    rows = [r for r in rows if _design(r) == BASE_PIPETTES]
     eff = [r for r in rows if r["kind"] == "effect"]
     ctl = [r for r in rows if r["kind"] == "control"]
     out = [r for r in rows if r["kind"] == "outside"]
@@ -309,31 +330,46 @@ def main():
              "## Runs", "",
              "| case | truth | seed | flagged | named first | chosen | χ²/dof before → after | held-out RMS σ before → after | "
              "estimate [95 %] | covered | fine model's own fit [95 %] | s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        est = f"{r['estimate']:.3g} [{r['lo95']:.3g}, {r['hi95']:.3g}]" if "estimate" in r else ""
-        if "estimate_uncorrected" in r:
-            st = r.get("correction_steps") or []
-            how = (f"; {sum(bool(c.get('accepted', True)) for c in st)} of {len(st)} corrected steps accepted"
-                   f"{'' if r.get('correction_converged') else ', not converged'}" if st
-                   else "; refitted" if r.get("carry") == "refit" else "; constant offset")
-            est += f" (at `{fr}` {r['estimate_uncorrected']:.3g}{how})"
-        ff = r.get("fine_fit")
-        ref = f"{ff['estimate']:.3g} [{ff['lo95']:.3g}, {ff['hi95']:.3g}]" if ff else ""
-        if r["effect"] == "nucleus_rel":
-            est += f" ({r.get('nucleus_mesh', 'staircase')} nucleus)"
-        close = [v["effect"] for v in r.get("rivals", []) if not v["distinguished"]]
-        if close:
-            est += f" (as good: {', '.join(close)})"
-        lines.append(f"| {r['kind']} {r['effect'] or ''} | {r['truth'] if r['truth'] is not None else ''} | {r['seed']} | "
-                     f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
-                     f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "
-                     f"{ref} | {r['wall_s']:.0f} |")
+    lines += [_row_line(r, fr) for r in rows]
+    if designs:
+        lines += ["", "## Other pipette designs", "",
+                  "The same loop on data whose pressures are each made with several pipette radii (every pressure "
+                  "with each; 240 Pa held out at each), for effects the base design does not tell apart. Not "
+                  "counted in the acceptance above.", "",
+                  "| case | pipettes (µm) | seed | flagged | named first | chosen | χ²/dof before → after | held-out RMS σ "
+                  "before → after | estimate [95 %] | covered | fine model's own fit [95 %] | s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [_row_line(r, fr, design=True) for r in designs]
     versions = {}
-    for r in rows:
+    for r in rows + designs:
         v = r.get("oracle_version", "not recorded (runs before 0.5.1)")
         versions[v] = versions.get(v, 0) + 1
     lines += ["", "Runs by oracle version: " + ", ".join(f"{v}: {n}" for v, n in sorted(versions.items())) + "."]
-    write_outputs("loop_synthetic", dict(summary=summary, runs=rows), lines)
+    write_outputs("loop_synthetic", dict(summary=summary, runs=rows, other_designs=designs), lines)
+
+
+def _row_line(r, fr, design: bool = False) -> str:
+    """A row of the page's run tables (``design``: the pipette radii in the second column
+    instead of the truth)."""
+    est = f"{r['estimate']:.3g} [{r['lo95']:.3g}, {r['hi95']:.3g}]" if "estimate" in r else ""
+    if "estimate_uncorrected" in r:
+        st = r.get("correction_steps") or []
+        how = (f"; {sum(bool(c.get('accepted', True)) for c in st)} of {len(st)} corrected steps accepted"
+               f"{'' if r.get('correction_converged') else ', not converged'}" if st
+               else "; refitted" if r.get("carry") == "refit" else "; constant offset")
+        est += f" (at `{fr}` {r['estimate_uncorrected']:.3g}{how})"
+    ff = r.get("fine_fit")
+    ref = f"{ff['estimate']:.3g} [{ff['lo95']:.3g}, {ff['hi95']:.3g}]" if ff else ""
+    if r["effect"] == "nucleus_rel":
+        est += f" ({r.get('nucleus_mesh', 'staircase')} nucleus)"
+    close = [v["effect"] for v in r.get("rivals", []) if not v["distinguished"]]
+    if close:
+        est += f" (as good: {', '.join(close)})"
+    second = "/".join(f"{v:g}" for v in _design(r)) if design else (r["truth"] if r["truth"] is not None else "")
+    return (f"| {r['kind']} {r['effect'] or ''} | {second} | {r['seed']} | "
+            f"{r['flagged']} | {r['first']} | {r['chosen']} | {r['chi2_dof_before']:.3g} → {r['chi2_dof_after']:.3g} | "
+            f"{r['heldout_rms_before']:.3g} → {r['heldout_rms_after']:.3g} | {est} | {r.get('covered', '')} | "
+            f"{ref} | {r['wall_s']:.0f} |")
 
 
 if __name__ == "__main__":
