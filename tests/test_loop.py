@@ -12,7 +12,7 @@ from scipy import stats
 
 from inference.data import DataError
 from inference.loop.forward import EMULATED_EFFECTS
-from inference.loop import (LEVEL_EFFECTS, LIBRARY, SYNTHETIC_SIZES, TABLE1_LEVELS, Forward, candidate, default_prior,
+from inference.loop import (LAB_EFFECTS, LEVEL_EFFECTS, LIBRARY, SYNTHETIC_SIZES, TABLE1_LEVELS, Forward, candidate, default_prior,
                             fit, read_measurements, run_loop, synthetic_aspiration, synthetic_indentation)
 from oracle.effects import Effects
 from oracle.materials import ShearThinning
@@ -36,7 +36,7 @@ def test_the_loop_names_a_random_undeclared_effect_and_recovers_it():
     rng = np.random.default_rng()  # a different effect each run, as the issue asks
     # (the effects that act across fMLP levels need indentation data at several levels:
     # test_the_loop_traces_a_relaxation_time_rising_with_fmlp)
-    name = str(rng.choice([c.name for c in LIBRARY if c.name not in LEVEL_EFFECTS]))
+    name = str(rng.choice([c.name for c in LIBRARY if c.name not in LEVEL_EFFECTS + LAB_EFFECTS]))
     truth = SIZES[name]
     seed = int(rng.integers(1 << 30))
     case = f"{name} = {truth}, noise seed {seed}"  # in every message: a failure can be rerun
@@ -361,6 +361,29 @@ def test_the_loops_nucleus_is_meshed_conforming_and_other_runs_keep_their_settin
         (job,) = fwd._collect.values()
         got = job[1]["resolution"]
         assert (got if isinstance(got, str) else got.nucleus_mesh) == want
+
+
+def test_a_laboratory_difference_of_the_power_law_acts_on_the_other_groups_only():
+    from inference.loop import Measurements
+    from inference.loop.library import compatible
+
+    rows = dict(kind=["mu_app", "mu_app"], dP=[98.0, 548.0], R_p=[2e-6, 2e-6], R_cell=[4.25e-6, 4.25e-6],
+                t=[math.nan, math.nan], value=[500.0, 135.0], sigma=[125.0, 40.0], role=["fit", "fit"],
+                source=["a", "b"], lab=["", "hochmuth"])
+    d = Measurements.from_rows(rows)
+    assert compatible(("shear_b", "shear_b_lab")) and not compatible(("shear_b_lab",))
+    assert not compatible(("shear_b_lab", "shear_b"))  # after the effect it offsets
+    one_lab = Measurements.from_rows({**rows, "lab": ["", ""]})
+    assert Forward(d, ()).represents("shear_b_lab") and not Forward(one_lab, ()).represents("shear_b_lab")
+    fwd = Forward(d, ("shear_b", "shear_b_lab"), resolution="coarse")
+    assert fwd.names == ["log_mu", "log_gamma", "log_mu_lab_hochmuth", "shear_b", "shear_b_lab"]
+    fwd._collect = {}
+    fwd.predict(np.array([math.log(MU), math.log(27e-6), 0.0, 0.3, -0.25]), d)
+    b = sorted(job[1]["effects"].shear_b for job in fwd._collect.values())
+    assert b == pytest.approx([0.05, 0.3])  # the reference group's b, the other group's b + Δb
+    fwd._collect = {}
+    fwd.predict(np.array([math.log(MU), math.log(27e-6), 0.0, 0.3, -0.5]), d)
+    assert sorted(job[1]["effects"].shear_b for job in fwd._collect.values()) == pytest.approx([0.0, 0.3])
 
 
 # the fMLP-level case, small: two levels, 4 samples per stroke, 40 steps per stroke

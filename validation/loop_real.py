@@ -46,6 +46,9 @@ LITERATURE = (
     ("gamma", "24 pN/µm", "cortical tension", "Hochmuth et al. 1993, Biophys. J. 64:1596 (abstract)"),
     ("shear_b", "0.52", "power-law index of μ(γ̇) (attributed to Tsai et al. 1993; not in its stored abstract)",
      "Tsai, Frank & Waugh 1993"),
+    ("shear_b_lab", "b ≈ 0 in the Hochmuth laboratory (entry \"highly linear\" over 200–1500 Pa; 150 → 100 Pa·s "
+     "over 0 → 2 kPa) against Tsai's 0.52", "difference of the power-law index between laboratory groups",
+     "J. Biomech. Eng. 1990 112:277 and Hochmuth & Needham 1990 (abstracts)"),
     ("cortex_rel", "≈ 0.1 N·s/m, i.e. κ_s/(μ R_cell) ≈ 0.1/(100 × 4.25e-6) ≈ 235", "cortical (surface "
      "dilatation) viscosity at low shear", "Drury & Dembo 2001 (abstract)"),
     ("network_rel", "G_n ≈ 28 ± 7 Pa, k0 ≈ 0.62 s⁻¹: G_n/(μ k0) ≈ 1.4 at μ = 32 Pa·s", "transient network "

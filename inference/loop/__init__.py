@@ -19,14 +19,14 @@ The package's rooms, in the order a loop run meets them:
 from .carry import _at_resolution
 from .fitting import STEPS, Fit, Prior, default_prior, fit, profile_interval
 from .forward import Forward
-from .library import LEVEL_EFFECTS, LIBRARY, NUCLEUS_RADIUS, SYNTHETIC_SIZES, Candidate, candidate, level_name
+from .library import LAB_EFFECTS, LEVEL_EFFECTS, LIBRARY, NUCLEUS_RADIUS, SYNTHETIC_SIZES, Candidate, candidate, level_name
 from .measurements import INDENT_KINDS, KINDS, VALUE_RANGE, Measurements, read_measurements
 from .report import OUTCOMES, LoopReport, plot_residuals, write_report
 from .run import run_loop
 from .synthetic import TABLE1_LEVELS, synthetic_aspiration, synthetic_indentation
 from .trace import SCAN, scan, score
 
-__all__ = ["INDENT_KINDS", "KINDS", "LEVEL_EFFECTS", "LIBRARY", "NUCLEUS_RADIUS", "SCAN", "STEPS", "SYNTHETIC_SIZES",
+__all__ = ["INDENT_KINDS", "KINDS", "LAB_EFFECTS", "LEVEL_EFFECTS", "LIBRARY", "NUCLEUS_RADIUS", "SCAN", "STEPS", "SYNTHETIC_SIZES",
            "TABLE1_LEVELS", "VALUE_RANGE", "OUTCOMES", "LoopReport", "Candidate", "Fit", "Forward", "Measurements", "Prior", "_at_resolution",
            "candidate", "default_prior", "fit", "level_name", "plot_residuals", "profile_interval", "read_measurements",
            "run_loop", "scan", "score", "synthetic_aspiration", "synthetic_indentation", "write_report"]

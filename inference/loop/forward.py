@@ -180,10 +180,16 @@ class Forward:
             return mu * G_c / G, G_c
         return mu, G
 
-    def _eff(self, p, mu, R_cell, fmlp=0.0):
+    def _eff(self, p, mu, R_cell, fmlp=0.0, lab: str = ""):
+        """The effects of a row's cell at the parameters ``p``: each effect of the model at its
+        value, a laboratory difference (``Candidate.lab_offset``) only for a row of ``lab``
+        other than the reference group."""
         e = Effects(shear_rate_ref=self.shear_rate_ref, fmlp_M=float(fmlp))
+        ref = self.labs[0] if self.labs else ""
         for n in self.effects:
             c = candidate(n)
+            if c.lab_offset and lab == ref:
+                continue
             e = c.effects(min(max(p[n], c.lower), c.upper), mu, R_cell, e)
         return e
 
@@ -198,11 +204,11 @@ class Forward:
             d.pop(k)
         return tuple(round(v, 10) for v in d.values())
 
-    def _aspiration(self, dP, R_p, R_cell, mu, gamma, G, p, fmlp=0.0):
+    def _aspiration(self, dP, R_p, R_cell, mu, gamma, G, p, fmlp=0.0, lab=""):
         mu, G = self.at_level(p, mu, G, fmlp)
         scal = math.isinf(G) and self.similar
         mu_run = self.mu_ref if scal else mu
-        eff = self._eff(p, mu_run, R_cell, fmlp)
+        eff = self._eff(p, mu_run, R_cell, fmlp, lab)
         key = ("asp", dP, R_p, R_cell, round(math.log(gamma), 10),
                None if scal else round(math.log(eff.viscosity(mu, G)), 10), None if scal else G,
                self._key_effects(eff))
@@ -213,10 +219,10 @@ class Forward:
         k = (mu / self.mu_ref) ** (1.0 / (1.0 - eff.shear_b)) if scal else 1.0
         return t * k, Lp, mu_app * k, status
 
-    def _indent(self, R_cell, mu, gamma, G, p, fmlp=0.0):
+    def _indent(self, R_cell, mu, gamma, G, p, fmlp=0.0, lab=""):
         """(stiffness nN/µm, t s, force nN) of the indentation of the cells at ``fmlp``."""
         mu, G = self.at_level(p, mu, G, fmlp)
-        eff = self._eff(p, mu, R_cell, fmlp)
+        eff = self._eff(p, mu, R_cell, fmlp, lab)
         key = ("ind", R_cell, round(math.log(eff.viscosity(mu, G)), 10), round(math.log(gamma), 10),
                None if math.isinf(G) else round(math.log(G), 10), self._key_effects(eff),
                self.indent_emulator is not None)
@@ -278,7 +284,7 @@ class Forward:
         static, so it depends on γ and the tension law only (one search per geometry and law,
         counted as one FE run)."""
         mu, G = self.at_level(p, mu, G, d.fmlp[i])
-        eff = self._eff(p, mu, d.R_cell[i], d.fmlp[i])
+        eff = self._eff(p, mu, d.R_cell[i], d.fmlp[i], d.lab[i])
         key = ("thr", d.R_p[i], d.R_cell[i], round(eff.dilation_K, 10))
         return gamma * self._run(key, ("threshold", dict(R_p=d.R_p[i], R_cell=d.R_cell[i], gamma=1.0, effects=eff,
                                                         edge=self.edge, resolution=self.resolution)))
@@ -287,7 +293,8 @@ class Forward:
         """The recovery time (s) from aspect ratio aspect0 to aspect_end
         (:func:`oracle.experiments.recovery.run_recovery`); NaN when the cell does not recover."""
         mu, G = self.at_level(p, mu, G, d.fmlp[i])
-        eff = self._eff(p, mu if math.isfinite(G) or not self.similar else self.mu_ref, d.R_cell[i], d.fmlp[i])
+        eff = self._eff(p, mu if math.isfinite(G) or not self.similar else self.mu_ref, d.R_cell[i], d.fmlp[i],
+                        d.lab[i])
         mu_run, k = self._similar(mu, G, eff)
         key = ("rec", d.R_cell[i], d.aspect0[i], d.aspect_end[i], round(math.log(gamma), 10),
                round(math.log(mu_run), 10), None if math.isinf(G) else round(math.log(G), 10), self._key_effects(eff))
@@ -300,7 +307,8 @@ class Forward:
         """The transit time (s), first to last contact, through the row's constriction
         (:func:`oracle.experiments.transit.run_transit`, inviscid plasma); NaN unless passed."""
         mu, G = self.at_level(p, mu, G, d.fmlp[i])
-        eff = self._eff(p, mu if math.isfinite(G) or not self.similar else self.mu_ref, d.R_cell[i], d.fmlp[i])
+        eff = self._eff(p, mu if math.isfinite(G) or not self.similar else self.mu_ref, d.R_cell[i], d.fmlp[i],
+                        d.lab[i])
         mu_run, k = self._similar(mu, G, eff)
         key = ("tr", d.R_cell[i], d.R_min[i], d.a[i], d.R_cap[i], d.dP[i], round(math.log(gamma), 10),
                round(math.log(mu_run), 10), None if math.isinf(G) else round(math.log(G), 10), self._key_effects(eff))
@@ -338,15 +346,18 @@ class Forward:
         p, mu, gamma, G = self.unpack(x)
         for i in np.flatnonzero(d.kind == "transit_s"):
             mu_c, G_c = self.at_level(p, mu, G, d.fmlp[i])
-            eff = self._eff(p, mu_c, d.R_cell[i], d.fmlp[i])
+            eff = self._eff(p, mu_c, d.R_cell[i], d.fmlp[i], d.lab[i])
             out[i] = self._transit_emulated(d, i, eff.viscosity(mu_c, G_c), gamma, G_c, eff)[1]
         return out
 
     def represents(self, effect: str) -> bool:
         """Whether this forward model can run ``effect`` on its rows: an effect on the
         relaxation time needs a finite (or fitted) G, and the indentation emulator knows the
-        paper's cell and the relaxation-time effects only (so does the transit emulator)."""
+        paper's cell and the relaxation-time effects only (so does the transit emulator); a
+        difference between laboratory groups needs rows of two groups or more."""
         if candidate(effect).finite_G and self.G is not None and math.isinf(self.G):
+            return False
+        if candidate(effect).lab_offset and len(self.labs) < 2:
             return False
         emulated = ((self.indent_emulator is not None and np.isin(self.data.kind, INDENT_KINDS).any())
                     or (self.transit_emulator is not None and (self.data.kind == "transit_s").any()))
@@ -401,7 +412,7 @@ class Forward:
             # a laboratory group's viscosity factor (a random effect: temperature, protocol)
             mu = mu0 if d.lab[i] == ref else mu0 * math.exp(p[lab_name(d.lab[i])])
             if d.kind[i] in INDENT_KINDS:
-                k, t, F = self._indent(d.R_cell[i], mu, gamma, G, p, d.fmlp[i])
+                k, t, F = self._indent(d.R_cell[i], mu, gamma, G, p, d.fmlp[i], d.lab[i])
                 if d.kind[i] == "stiffness":
                     out[i] = k
                 else:
@@ -410,7 +421,8 @@ class Forward:
             if d.kind[i] in OTHER_KINDS:
                 out[i] = getattr(self, "_" + d.kind[i])(d, i, mu, gamma, G, p)
                 continue
-            t, Lp, mu_app, status = self._aspiration(d.dP[i], d.R_p[i], d.R_cell[i], mu, gamma, G, p, d.fmlp[i])
+            t, Lp, mu_app, status = self._aspiration(d.dP[i], d.R_p[i], d.R_cell[i], mu, gamma, G, p, d.fmlp[i],
+                                                     d.lab[i])
             if d.kind[i] == "Lp":
                 out[i] = np.interp(d.t[i], t, Lp) * 1e6 if len(t) else float("nan")
             else:

@@ -19,7 +19,10 @@ class Candidate:
     Pa·s and R_cell in m). ``finite_G``: the effect acts only on a cell with a finite
     modulus (it says nothing about a liquid drop). ``own_time``: the effect brings a time
     scale of its own (a rate in 1/s), so a liquid drop's viscosity is no longer a mere time
-    scale and its runs are made at the cell's own μ."""
+    scale and its runs are made at the cell's own μ. ``lab_offset``: the parameter is a
+    difference between laboratory groups, applied to the rows of every group but the
+    reference (a stated random effect of the rows' laboratories, not of the cell), on top of
+    the effects it ``requires``."""
 
     name: str
     label: str
@@ -29,6 +32,10 @@ class Candidate:
     lower: float = 0.0
     finite_G: bool = False
     own_time: bool = False
+    # a laboratory difference: applied only to the rows of the groups other than the reference
+    # (the first; data/measured/README.md), after the effects it ``requires``
+    lab_offset: bool = False
+    requires: tuple = ()
 
     @property
     def two_sided(self) -> bool:
@@ -46,6 +53,11 @@ def _set(field_name: str):
     def apply(d, value, mu, R_cell):
         d[field_name] = value
     return apply
+
+
+def _shear_b_offset(d, value, mu, R_cell):
+    # the other laboratories' power-law index b + Δb, kept within the law's [0, 0.95]
+    d["shear_b"] = min(max(d["shear_b"] + value, 0.0), 0.95)
 
 
 def _film(d, value, mu, R_cell):
@@ -93,7 +105,14 @@ LIBRARY = (
               _set("lambda_fmlp"), finite_G=True),
     Candidate("relaxation_time", "relaxation time other than the prior's, ln(λ/λ_prior)", 2.5, 0.05,
               _relaxation_time, lower=-2.5, finite_G=True),
+    # Tsai, Frank & Waugh 1993 see μ_app fall tenfold over 98 -> 882 Pa, while the Hochmuth
+    # laboratory's entry rates are "highly linear" over 200-1500 Pa (J. Biomech. Eng. 1990):
+    # one power law with a viscosity factor per laboratory cannot hold both
+    Candidate("shear_b_lab", "power-law index of the other laboratory groups minus the reference's, Δb", 0.8, 0.05,
+              _shear_b_offset, lower=-0.8, lab_offset=True, requires=("shear_b",)),
 )
+# the candidates that are differences between laboratory groups (no synthetic one-effect row)
+LAB_EFFECTS = tuple(c.name for c in LIBRARY if c.lab_offset)
 
 
 # effect sizes that matter for the synthetic designs of the tests and of
@@ -115,15 +134,18 @@ LIBRARY_NAMES = tuple(c.name for c in LIBRARY)
 
 
 def compatible(names) -> bool:
-    """Whether the oracle can run the candidates ``names`` together (each at its step; a
-    network with shear-thinning or a nucleus is not implemented)."""
+    """Whether the oracle can run the candidates ``names`` together, in this order (each at
+    its step; a network with shear-thinning or a nucleus is not implemented), each after
+    the effects it ``requires``."""
     from oracle.effects import components
     from oracle.units import ParameterError
 
     e = Effects()
     try:
-        for n in names:
+        for k, n in enumerate(names):
             c = candidate(n)
+            if not set(c.requires) <= set(names[:k]):
+                return False
             e = c.effects(c.step, 1.0, 1.0, e)
         components(1.0, 1.0, 1.0, e, stress_ref=1.0, length_ref=1.0, area0=4.0 * math.pi)
     except ParameterError:
