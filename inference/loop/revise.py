@@ -68,6 +68,8 @@ def _revise(rep: LoopReport, model: Forward, model_fit, known: dict, library, pr
         explains = model_fit.p_value >= alpha
         drops = []
         for name in model.effects:
+            if any(name in candidate(o).requires for o in model.effects if o != name):
+                continue  # another effect of the model acts on top of it (shear_b_lab on shear_b)
             R, fR = _without(model, model_fit, name, known, prior, max_iter, forwards)
             cmp = _versus(model_fit, fR)
             if not _beats(cmp) and (fR.p_value >= alpha or not explains):
@@ -83,6 +85,8 @@ def _revise(rep: LoopReport, model: Forward, model_fit, known: dict, library, pr
             continue
         changed = False
         for name in model.effects:
+            if any(name in candidate(o).requires for o in model.effects if o != name):
+                continue
             R, fR = _without(model, model_fit, name, known, prior, max_iter, forwards)
             remaining = [c for c in library if c.name not in model.effects and compatible(R.effects + (c.name,))]
             if not remaining:
