@@ -317,7 +317,7 @@ def main():
              f"- Undeclared effect flagged, named first, chosen, χ²/dof after ≤ 1.5 and its parameter inside the 95 % "
              f"interval: **{len(ok_eff)} / {len(eff)}** (intervals: {summary['covered95']} / {len(cov)} hold the "
              f"truth at 95 %, {summary['covered999']} / {len(cov)} at 99.9 %).",
-             *([f"- The fine model's own fit of the same data (`--part reference`: the chosen effect fitted at "
+             *([f"- The fine model's own fit of the same data (`--part reference`: the row's own effect fitted at "
                 f"`{disc}` with the data's σ, started at the truth, profile interval): its 95 % interval holds the "
                 f"truth in {sum(r['fine_fit']['covered'] for r in refs)} / {len(refs)}; the loop's corrected estimate "
                 f"lies within it in {sum(r['fine_fit']['lo95'] <= r['estimate'] <= r['fine_fit']['hi95'] for r in refs)}"
