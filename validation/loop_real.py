@@ -159,11 +159,18 @@ def page(res: dict) -> list[str]:
     for k, st in enumerate(rep["stages"]):
         f = lambda v: "—" if v is None else f"{v:.3g}"  # noqa: E731
         aic = f"{st['delta_aic']:.1f} ± {st['delta_aic_se']:.1f}" if st.get("added") else "—"
+        step = st.get("step", "forward")
+        added = (st.get("added") or "—") + ("" if step == "forward" else f" ({step}{'' if st.get('accepted', True) else ', not taken'})")
         L.append(f"| {k + 1} | {' + '.join(st['model']) or 'base'} | {st['chi2_dof']:.3g} | {f(st['heldout_rms_sigma'])} | "
-                 f"{st.get('added') or '—'} | {f(st.get('chi2_dof_after'))} | {f(st.get('heldout_rms_sigma_after'))} | "
+                 f"{added} | {f(st.get('chi2_dof_after'))} | {f(st.get('heldout_rms_sigma_after'))} | "
                  f"{aic} | {f(st.get('log_bayes_factor'))} |")
     L += ["", "Candidate scores per stage (score test at the stage's model; `n.i.` = not identified by these rows):", ""]
     for k, st in enumerate(rep["stages"]):
+        if "scores" not in st:  # a pair step: the pairs it refitted
+            L.append(f"- stage {k + 1} ({st.get('step', 'pair')}): " + ", ".join(
+                f"{n} χ²/dof {v['chi2_dof']:.3g}{' (explains)' if v.get('explains') else ''}"
+                for n, v in (st.get("pairs") or {}).items()))
+            continue
         sc = ", ".join(f"{n} {v['score']:.3g}{' n.i.' if not v.get('identified', True) else ''}"
                        for n, v in sorted(st["scores"].items(), key=lambda kv: -kv[1]["score"]))
         L.append(f"- stage {k + 1}: {sc}")

@@ -205,7 +205,7 @@ def _run_stages(rep: LoopReport, fwd: Forward, base, library, prior: Prior, alph
             # no one effect explains the data: two at once, before a partial single is kept
             # (effects whose signatures, each alone, the model's parameters absorb, or that
             # a look-alike candidate takes at the first stage)
-            pair = _pair_step(model, model_fit, st, prior, alpha, max_iter, say)
+            pair = _pair_step(model, model_fit, st, prior, alpha, max_iter, say, library)
             if pair is not None:
                 take = _pair_wins(pair, st)
                 forwards += [fe for fe, _ in pair["fits"].values()]
@@ -252,21 +252,28 @@ class _Pair:
     label: str
 
 
-def _pair_step(model: Forward, model_fit, st: dict, prior: Prior, alpha: float, max_iter: int, say) -> dict | None:
+def _pair_step(model: Forward, model_fit, st: dict, prior: Prior, alpha: float, max_iter: int, say,
+               library=()) -> dict | None:
     """Two effects at once, after a stage ``st`` at ``model`` (fit ``model_fit``) in which no
     single candidate explained the data: every compatible pair of its :data:`PAIR_LEADERS`
-    leading identified candidates is refitted (each effect starting at its own refit's
-    size, else at 4 steps); the chosen pair is the lowest χ² among those that explain
+    leading identified candidates is refitted, and each leader with every candidate of
+    ``library`` that acts on top of it (``Candidate.requires``, e.g. shear_b with
+    shear_b_lab: no stage offers it alone) (each effect starting at its own refit's
+    size, else at 4 steps; a laboratory difference at 0); the chosen pair is the lowest χ² among those that explain
     the data, else the largest ΔAIC among those that beat the model (:func:`_beats`).
     Returns a stage dict like :func:`_stage`'s (``pair`` True, ``chosen`` the pair's
     summary with ``effect`` "a+b") or None when there is no pair to try."""
     lead = [c["effect"] for c in st["candidates"] if c.get("identified", True)][:PAIR_LEADERS]
     pairs = [(a, b) for i, a in enumerate(lead) for b in lead[i + 1:] if compatible(model.effects + (a, b))]
+    pairs += [(a, c.name) for a in lead for c in library
+              if a in c.requires and c.name not in model.effects and compatible(model.effects + (a, c.name))]
     if not pairs:
         return None
     out = dict(st, pair=True, refits=[], fits={}, chosen=None, explained=False, rivals=[], fine_of={})
 
     def size(name):
+        if candidate(name).lab_offset:
+            return 0.0
         if name in st["fits"]:
             fe, f = st["fits"][name]
             return float(f.x[list(fe.names).index(name)])
