@@ -111,6 +111,17 @@ def run(resolution: str, workers: int) -> dict:
                 data=str(DATA.relative_to(ROOT)))
 
 
+def from_report(resolution: str, workers: int, wall_s: float) -> dict:
+    """The run's record rebuilt from the loop's own report (written by :func:`run` before the
+    page): the paper cell's predictions made again (FE), the loop's wall time as measured."""
+    from inference.loop import read_measurements
+
+    data = read_measurements(DATA)
+    rep = json.loads((OUT / "loop_real" / "report.json").read_text())
+    return dict(resolution=resolution, workers=workers, wall_s=wall_s, paper_cell=_paper_cell(data, resolution),
+                loop=rep, data=str(DATA.relative_to(ROOT)))
+
+
 def _stage_preds(rep):
     """(label, predictions) of the base model, then after each stage's added effect."""
     out = [("base", rep["base"]["pred"])]
@@ -192,11 +203,13 @@ def page(res: dict) -> list[str]:
     params = rep["after"]["params"] if rep.get("chosen") else rep["base"]["params"]
     fitted = {n: v for n, v in params.items()}
     for e in rep.get("effects", []):
-        fitted[e["name"]] = dict(median=e["value"], lo95=e["ci95"][0], hi95=e["ci95"][1])
+        lo, hi = e["ci95"] if e["ci95"] is not None else (math.nan, math.nan)  # None: profile open at both bounds
+        fitted[e["name"]] = dict(median=e["value"], lo95=lo, hi95=hi)
     for n, v in fitted.items():
         scale = 1e6 if n == "gamma" else 1.0
         unit = {"gamma": " pN/µm", "mu": " Pa·s"}.get(n, "")
-        val = f"{v['median'] * scale:.3g} [{v['lo95'] * scale:.3g}, {v['hi95'] * scale:.3g}]{unit}"
+        val = (f"{v['median'] * scale:.3g} [{v['lo95'] * scale:.3g}, {v['hi95'] * scale:.3g}]{unit}"
+               if math.isfinite(v["lo95"]) else f"{v['median'] * scale:.3g}{unit} (not determined: profile open at both bounds)")
         lits = [x for x in LITERATURE if x[0] == n]
         if not lits:
             L.append(f"| {n} | {val} | — | no independent value | |")
@@ -267,8 +280,17 @@ def main():
     ap.add_argument("--resolution", default="coarse", choices=["coarse", "default", "fine"])
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--from-json", action="store_true", help="rewrite the page and figure from loop_real.json")
+    ap.add_argument("--from-report", type=float, default=None, metavar="WALL_S",
+                    help="rebuild loop_real.json from the loop's own report (docs/validation/loop_real/report.json) "
+                         "and the paper cell's FE predictions, with the loop run's wall time WALL_S as measured")
     a = ap.parse_args()
-    res = json.loads((OUT / "loop_real.json").read_text()) if a.from_json else run(a.resolution, a.workers)
+    if a.from_json:
+        res = json.loads((OUT / "loop_real.json").read_text())
+    elif a.from_report is not None:
+        res = from_report(a.resolution, a.workers, a.from_report)
+    else:
+        res = run(a.resolution, a.workers)
+    (OUT / "loop_real.json").write_text(json.dumps(res, indent=1))  # before the page, which reads it
     figure(res)
     write_outputs("loop_real", res, page(res))
 
