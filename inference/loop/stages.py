@@ -257,9 +257,9 @@ def _pair_step(model: Forward, model_fit, st: dict, prior: Prior, alpha: float, 
     """Two effects at once, after a stage ``st`` at ``model`` (fit ``model_fit``) in which no
     single candidate explained the data: every compatible pair of its :data:`PAIR_LEADERS`
     leading identified candidates is refitted, and each leader with every candidate of
-    ``library`` that acts on top of it (``Candidate.requires``, e.g. shear_b with
-    shear_b_lab: no stage offers it alone) (each effect starting at its own refit's
-    size, else at 4 steps; a laboratory difference at 0); the chosen pair is the lowest χ² among those that explain
+    ``library`` that acts on top of it (``Candidate.requires``: shear_b with shear_b_lab,
+    which no stage offers alone). Each effect starts at its own refit's size, else at 4
+    steps, a laboratory difference at 0. The chosen pair is the lowest χ² among those that explain
     the data, else the largest ΔAIC among those that beat the model (:func:`_beats`).
     Returns a stage dict like :func:`_stage`'s (``pair`` True, ``chosen`` the pair's
     summary with ``effect`` "a+b") or None when there is no pair to try."""

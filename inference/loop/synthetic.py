@@ -46,10 +46,10 @@ def synthetic_aspiration(mu: float = 100.0, gamma: float = 27e-6, effects: Effec
             rows["sigma"].append(sigma_um)
             rows["role"].append("heldout" if dP in heldout else "fit")
             rows["source"].append(f"synthetic ({label or (effects.active() if effects else 'base')}, seed {seed})")
+    mesh_note = f" ({nucleus_mesh} nucleus)" if effects is not None and effects.nucleus else ""
     note = (f"SYNTHETIC: oracle aspiration at mu={mu:g} Pa s, gamma={gamma:g} N/m, "
             f"R_p={'/'.join(f'{r * 1e6:g}' for r in radii)} um, effects="
-            f"{(effects or Effects()).as_dict()}, resolution {resolution}{' (' + nucleus_mesh + ' nucleus)' if effects is not None and effects.nucleus else ''}, "
-            f"noise sd {sigma_um} um, seed {seed}")
+            f"{(effects or Effects()).as_dict()}, resolution {resolution}{mesh_note}, noise sd {sigma_um} um, seed {seed}")
     return Measurements.from_rows(rows, [note])
 
 
