@@ -450,8 +450,32 @@ def shear_rate(grad: np.ndarray) -> np.ndarray:
     return np.sqrt(2.0 * (D[..., 0] ** 2 + D[..., 1] ** 2 + 2.0 * D[..., 2] ** 2 + D[..., 3] ** 2))
 
 
+class _PowerLaw:
+    """The power law μ (γ̇_s/rate_ref)^(−b), γ̇_s = √(γ̇² + rate_floor²), of the laws with the
+    fields ``b``, ``rate_ref`` and ``rate_floor`` (:class:`ShearThinning`, a shear-thinning
+    :class:`Compound`)."""
+
+    def _check_power_law(self):
+        if not (0.0 <= self.b < 1.0):
+            raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
+        if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
+            raise ValueError(f"rate_ref must be positive and finite, got {self.rate_ref!r}")
+
+    @property
+    def floor(self) -> float:
+        return 1e-3 * self.rate_ref if self.rate_floor is None else self.rate_floor
+
+    def _thinned(self, mu, grad):
+        """``mu`` (at the reference rate) at the rates of ``grad`` (..., 5); ``mu`` itself
+        without a rate (``None``) or without thinning (b = 0)."""
+        if grad is None or self.b == 0.0:
+            return mu
+        g = np.sqrt(shear_rate(grad) ** 2 + self.floor ** 2)
+        return mu * (g / self.rate_ref) ** (-self.b)
+
+
 @dataclass(frozen=True)
-class ShearThinning(BulkLaw):
+class ShearThinning(_PowerLaw, BulkLaw):
     """Shear-thinning (power-law) Maxwell cytoplasm (Tsai, Frank & Waugh 1993):
 
         μ(γ̇) = μ (γ̇_s / rate_ref)^(−b),   γ̇_s = √(γ̇² + rate_floor²),   λ(γ̇) = μ(γ̇) / G,
@@ -481,22 +505,12 @@ class ShearThinning(BulkLaw):
 
     def __post_init__(self):
         check_rate(self.rate)
-        if not (0.0 <= self.b < 1.0):
-            raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
-        if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
-            raise ValueError(f"rate_ref must be positive and finite, got {self.rate_ref!r}")
-
-    @property
-    def floor(self) -> float:
-        return 1e-3 * self.rate_ref if self.rate_floor is None else self.rate_floor
+        self._check_power_law()
 
     def viscosity(self, grad: np.ndarray | None) -> np.ndarray | float:
         """μ(γ̇) at the rates of ``grad`` (..., 5); ``None`` (no rate known yet) gives μ
         at the reference rate."""
-        if grad is None or self.b == 0.0:
-            return self.mu
-        g = np.sqrt(shear_rate(grad) ** 2 + self.floor ** 2)
-        return self.mu * (g / self.rate_ref) ** (-self.b)
+        return self._thinned(self.mu, grad)
 
     def coefficients(self, dt: float, grad: np.ndarray | None):
         """(μ_eff, β) of the step, scalars or per-point arrays: τ_{n+1} = 2 μ_eff D + β F τ_n Fᵀ."""
@@ -561,7 +575,7 @@ class DilationTension:
 
 
 @dataclass(frozen=True)
-class Compound(BulkLaw):
+class Compound(_PowerLaw, BulkLaw):
     """A compound cell (Kan et al. 1998; Tran-Son-Tay et al. 1998): a nucleus of radius
     ``radius`` (scaled units), concentric with the resting cell, inside the cytoplasm;
     each phase a Maxwell body (:class:`Maxwell`, either objective rate) with its own μ
@@ -611,10 +625,6 @@ class Compound(BulkLaw):
     def rate_dependent(self) -> bool:
         return self.b > 0.0
 
-    @property
-    def floor(self) -> float:
-        return 1e-3 * self.rate_ref if self.rate_floor is None else self.rate_floor
-
     def __post_init__(self):
         check_rate(self.rate)
         for name, v in (("mu", self.mu), ("mu_nucleus", self.mu_nucleus)):
@@ -625,10 +635,7 @@ class Compound(BulkLaw):
         if math.isfinite(self.G) != math.isfinite(self.G_nucleus) or not (self.G > 0 and self.G_nucleus > 0):
             raise ValueError("cytoplasm and nucleus moduli must both be positive, and both finite (Maxwell) or both "
                              f"infinite (Newtonian); got G = {self.G!r}, G_nucleus = {self.G_nucleus!r}")
-        if not (0.0 <= self.b < 1.0):
-            raise ValueError(f"power-law index b must be in [0, 1), got {self.b!r}")
-        if not (self.rate_ref > 0 and math.isfinite(self.rate_ref)):
-            raise ValueError(f"rate_ref must be positive and finite, got {self.rate_ref!r}")
+        self._check_power_law()
 
     def convect(self, tau: np.ndarray, grad: np.ndarray, dt: float) -> np.ndarray:
         return convect_stress(tau, grad, dt, self.rate)
@@ -646,11 +653,7 @@ class Compound(BulkLaw):
     def viscosity(self, grad, phase=None):
         """μ at the points of ``phase`` (the cytoplasm's without it), at the rates of
         ``grad`` (..., 5) when shear-thinning (``None``: at the reference rate)."""
-        mu = self.mu if phase is None else self.mu + (self.mu_nucleus - self.mu) * phase
-        if grad is None or self.b == 0.0:
-            return mu
-        g = np.sqrt(shear_rate(grad) ** 2 + self.floor ** 2)
-        return mu * (g / self.rate_ref) ** (-self.b)
+        return self._thinned(self.mu if phase is None else self.mu + (self.mu_nucleus - self.mu) * phase, grad)
 
     def coefficients(self, dt: float, grad, phase=None):
         """(μ_eff, β) per point, as :meth:`ShearThinning.coefficients`."""
