@@ -60,7 +60,7 @@ def _thickening(mu, dP):
     return Thickening(1.0, math.inf, -0.3, mu / dP)
 
 
-def _aspiration_data(data_res, seed, n_times, pipettes_um=(2.0,), **kw):
+def _aspiration_data(data_res, seed, n_times, pipettes_um=BASE_PIPETTES, **kw):
     """The aspiration data of a row (L_p(t) at 40–320 Pa, 240 Pa held out, μ = MU, each
     pressure with each pipette radius of ``pipettes_um``): one place for the design, so
     that ``--part reference`` remakes a row's data exactly."""
@@ -170,8 +170,7 @@ def reference(row, data_res, disc, n_times):
 
     t0 = time.perf_counter()
     name, truth = row["effect"], row["truth"]
-    data = _aspiration_data(data_res, row["seed"], n_times, tuple(row.get("pipettes_um", BASE_PIPETTES)),
-                            effects=_effects(name, truth))
+    data = _aspiration_data(data_res, row["seed"], n_times, _design(row), effects=_effects(name, truth))
     fine = Forward(data, (name,), resolution=disc)
     prior = default_prior()
     f = fit(fine, prior, x0=np.array([math.log(MU), math.log(27e-6), truth]))

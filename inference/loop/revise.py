@@ -47,6 +47,12 @@ def _step_entry(step: str, model: Forward, f, removed: str, added: str | None, g
                 pred_after=[float(v) for v in g.pred], **cmp)
 
 
+def _required(model: Forward, name: str) -> bool:
+    """Whether another effect of ``model`` acts on top of ``name`` (shear_b_lab on shear_b):
+    then ``name`` is neither dropped nor exchanged."""
+    return any(name in candidate(o).requires for o in model.effects if o != name)
+
+
 def _revise(rep: LoopReport, model: Forward, model_fit, known: dict, library, prior: Prior, alpha: float,
             max_refits: int, max_iter: int, disc, say, forwards: list, passes: int = 3):
     """Backward and exchange steps on the forward stages' final model of two or more
@@ -68,8 +74,8 @@ def _revise(rep: LoopReport, model: Forward, model_fit, known: dict, library, pr
         explains = model_fit.p_value >= alpha
         drops = []
         for name in model.effects:
-            if any(name in candidate(o).requires for o in model.effects if o != name):
-                continue  # another effect of the model acts on top of it (shear_b_lab on shear_b)
+            if _required(model, name):
+                continue
             R, fR = _without(model, model_fit, name, known, prior, max_iter, forwards)
             cmp = _versus(model_fit, fR)
             if not _beats(cmp) and (fR.p_value >= alpha or not explains):
@@ -85,7 +91,7 @@ def _revise(rep: LoopReport, model: Forward, model_fit, known: dict, library, pr
             continue
         changed = False
         for name in model.effects:
-            if any(name in candidate(o).requires for o in model.effects if o != name):
+            if _required(model, name):
                 continue
             R, fR = _without(model, model_fit, name, known, prior, max_iter, forwards)
             remaining = [c for c in library if c.name not in model.effects and compatible(R.effects + (c.name,))]

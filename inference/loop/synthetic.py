@@ -72,9 +72,10 @@ def synthetic_indentation(levels=TABLE1_LEVELS, gamma: float = 31e-6, effects: E
     rng = np.random.default_rng(seed)
     rows = {k: [] for k in ("kind", "dP", "R_p", "R_cell", "t", "value", "sigma", "role", "source", "fmlp")}
     base = effects or Effects()
+    res = with_nucleus_mesh(resolution, base, nucleus_mesh, "indent")
     for c, G, mu in levels:
-        r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell),
-                       resolution=with_nucleus_mesh(resolution, base, nucleus_mesh, "indent"), steps_per_stroke=steps_per_stroke, effects=replace(base, fmlp_M=float(c)))
+        r = run_indent(IndentProtocol(G=G, mu=mu, gamma=gamma, R_cell=R_cell), resolution=res,
+                       steps_per_stroke=steps_per_stroke, effects=replace(base, fmlp_M=float(c)))
         if r.status != "ok":
             raise ValueError(f"synthetic indentation at {c:g} M fMLP failed ({r.reason})")
         t_turn = r.protocol.t_turn
