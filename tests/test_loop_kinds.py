@@ -117,6 +117,23 @@ def test_the_forward_model_predicts_every_kind_and_scales_the_drop():
     assert p2[0] == p1[0] and p2[1] == pytest.approx(2.0 * p1[1]) and p2[2] == pytest.approx(2.0 * p1[2])
 
 
+def test_a_recovery_read_as_tension_over_viscosity():
+    """A recovery_Tmu row is what a Newtonian-drop analysis of the recovery reports: for a
+    constant-tension liquid drop it is γ/μ (to round-off) whatever the window, while the
+    recovery_s row over that window depends on it; a shear-thinning cell (b = 0.3, μ at
+    1/s) recovers at low rates, where it is more viscous, so its γ/μ reads lower."""
+    rows = dict(kind=["recovery_Tmu", "recovery_Tmu", "recovery_s"], dP=[np.nan] * 3, R_p=[np.nan] * 3,
+                R_cell=[R] * 3, t=[np.nan] * 3, value=[0.3, 0.3, 15.0], sigma=[0.075, 0.075, 3.0],
+                role=["fit"] * 3, source=["s"] * 3, aspect0=[1.3, 1.6, 1.6], aspect_end=[1.05, 1.2, 1.2])
+    d = Measurements.from_rows(rows)
+    fw = Forward(d, (), resolution="coarse")
+    p = fw.predict(np.array([math.log(MU), math.log(GAMMA)]))
+    assert p[0] == pytest.approx(GAMMA / MU * 1e6, rel=1e-9) and p[1] == pytest.approx(GAMMA / MU * 1e6, rel=1e-9)
+    thin = Forward(d, ("shear_b",), resolution="coarse")
+    q = thin.predict(np.array([math.log(MU), math.log(GAMMA), 0.3]))
+    assert q[0] < 0.8 * GAMMA / MU * 1e6 and q[2] > 1.25 * p[2]
+
+
 def test_runs_on_workers_give_the_same_predictions():
     """Forward(workers=2) makes the missing runs of a point in worker processes (spawned):
     the predictions are the in-process ones to the bit, and every run is counted once."""

@@ -158,7 +158,8 @@ def page(res: dict) -> list[str]:
     for i in range(len(data)):
         cond = {"mu_app": f"ΔP {data.dP[i]:g} Pa, R_p {data.R_p[i] * 1e6:g} µm",
                 "threshold_dP": f"R_p {data.R_p[i] * 1e6:g} µm", "stiffness": f"R_cell {data.R_cell[i] * 1e6:g} µm",
-                "recovery_s": f"aspect {data.aspect0[i]:g} → {data.aspect_end[i]:g}"}.get(data.kind[i], "")
+                "recovery_s": f"aspect {data.aspect0[i]:g} → {data.aspect_end[i]:g}",
+                "recovery_Tmu": f"aspect {data.aspect0[i]:g} → {data.aspect_end[i]:g} (µm/s)"}.get(data.kind[i], "")
         cells = " | ".join(f"{p[1][i]:.3g}" for p in preds)
         L.append(f"| {data.kind[i]} | {cond} | {data.value[i]:g} ± {data.sigma[i]:g} | {data.role[i]} | "
                  f"{_short(data.source[i])}{' [' + data.lab[i] + ']' if data.lab[i] else ''} | {cells} |")

@@ -21,7 +21,7 @@ from .library import candidate, lab_name, level_name
 from .measurements import CONDITIONS, INDENT_KINDS, Measurements
 
 # the kinds predicted by a method of their own (Forward._<kind>)
-OTHER_KINDS = ("threshold_dP", "recovery_s", "transit_s")
+OTHER_KINDS = ("threshold_dP", "recovery_s", "recovery_Tmu", "transit_s")
 # the candidates the indentation emulator can run: it takes λ = μ/G as an input
 EMULATED_EFFECTS = ("lambda_fmlp", "relaxation_time")
 # how the loop meshes a viscous nucleus (oracle.settings.Resolution.nucleus_mesh): its interface
@@ -302,6 +302,23 @@ class Forward:
         return k * self._run(key, ("recovery", dict(R_cell=d.R_cell[i], aspect0=d.aspect0[i],
                                                     aspect_end=d.aspect_end[i], mu=mu_run if math.isinf(G) else mu,
                                                     gamma=gamma, G=G, effects=eff, resolution=self._res(eff))))
+
+    # the Newtonian reference drop of recovery_Tmu rows: its time scales as μR/γ, so one run
+    # per geometry and resolution, made at these (its key holds only the geometry)
+    _TMU_MU, _TMU_GAMMA = 100.0, 3.0e-5  # Pa·s, N/m
+
+    def _recovery_Tmu(self, d, i, mu, gamma, G, p):
+        """The tension-to-viscosity ratio (µm/s) of the constant-tension Newtonian liquid drop
+        that recovers from aspect0 to aspect_end in the cell's recovery time
+        (:meth:`_recovery_s`): the quantity a Newtonian-drop analysis of a recovery reports
+        (Tran-Son-Tay et al. 1991, Hochmuth et al. 1993). For such a cell it is γ/μ whatever
+        the window; NaN when the cell does not recover."""
+        t_cell = self._recovery_s(d, i, mu, gamma, G, p)
+        key = ("recN", d.R_cell[i], d.aspect0[i], d.aspect_end[i], self.resolution)
+        t_ref = self._run(key, ("recovery", dict(R_cell=d.R_cell[i], aspect0=d.aspect0[i], aspect_end=d.aspect_end[i],
+                                                 mu=self._TMU_MU, gamma=self._TMU_GAMMA, G=math.inf,
+                                                 effects=Effects(), resolution=self.resolution)))
+        return (t_ref / t_cell) * (self._TMU_GAMMA / self._TMU_MU) * 1e6
 
     def _transit_s(self, d, i, mu, gamma, G, p):
         """The transit time (s), first to last contact, through the row's constriction

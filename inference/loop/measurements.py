@@ -18,11 +18,13 @@ KINDS = {"Lp": "aspirated length L_p (µm) at time t_s", "mu_app": "apparent vis
          "threshold_dP": "entry threshold (Pa): the smallest excess pressure at which the cell enters a pipette of "
                          "radius R_p_um",
          "recovery_s": "recovery time (s) of a released cell from aspect ratio aspect0 to aspect_end",
+         "recovery_Tmu": "tension over viscosity (µm/s) of the constant-tension Newtonian drop that recovers from "
+                         "aspect0 to aspect_end in the cell's recovery time",
          "transit_s": "transit time (s) through a constriction of throat radius R_min_um and curvature radius a_um "
                       "(capillary radius R_cap_um, default 1.25 R_cell) under dP_Pa, first to last contact"}
 INDENT_KINDS = ("stiffness", "force")  # rows made by an indentation
 PIPETTE_KINDS = ("Lp", "mu_app", "threshold_dP")  # rows with a pipette (R_p, and dP but for the threshold)
-LOG_KINDS = ("mu_app", "stiffness", "threshold_dP", "recovery_s", "transit_s")  # relative errors
+LOG_KINDS = ("mu_app", "stiffness", "threshold_dP", "recovery_s", "recovery_Tmu", "transit_s")  # relative errors
 # the optional condition columns of the newer kinds (NaN where a row does not use them)
 CONDITIONS = {"aspect0": ("aspect0", 1.0), "aspect_end": ("aspect_end", 1.0), "R_min": ("R_min_um", 1e-6),
               "a": ("a_um", 1e-6), "R_cap": ("R_cap_um", 1e-6)}
@@ -155,7 +157,8 @@ def read_measurements(path) -> Measurements:
         if lab and not lab.replace("_", "").isalnum():
             raise DataError(f"{where}: lab must be letters, digits and _ (it names a parameter), got {lab!r}")
         out["lab"].append(lab)
-        used = {"recovery_s": ("aspect0", "aspect_end"), "transit_s": ("R_min", "a", "R_cap")}.get(kind, ())
+        used = {"recovery_s": ("aspect0", "aspect_end"), "recovery_Tmu": ("aspect0", "aspect_end"),
+                "transit_s": ("R_min", "a", "R_cap")}.get(kind, ())
         for k, (col, unit) in CONDITIONS.items():
             given = (row.get(col) or "").strip()
             if k in used and (given or k != "R_cap"):
@@ -166,7 +169,7 @@ def read_measurements(path) -> Measurements:
                 out[k].append(1.25 * out["R_cell"][-1] if k in used else nan)
         if kind in PIPETTE_KINDS and out["R_p"][-1] >= out["R_cell"][-1]:
             raise DataError(f"{where}: the pipette (R_p) must be narrower than the cell (R_cell)")
-        if kind == "recovery_s" and not 1.0 < out["aspect_end"][-1] < out["aspect0"][-1] <= 3.0:
+        if kind in ("recovery_s", "recovery_Tmu") and not 1.0 < out["aspect_end"][-1] < out["aspect0"][-1] <= 3.0:
             raise DataError(f"{where}: a recovery needs 1 < aspect_end < aspect0 <= 3, got aspect0 "
                             f"{out['aspect0'][-1]:g}, aspect_end {out['aspect_end'][-1]:g}")
         if kind == "transit_s" and not (out["R_min"][-1] < out["R_cell"][-1] <= out["R_cap"][-1]):
@@ -183,7 +186,7 @@ def read_measurements(path) -> Measurements:
 # plausible values per row kind, in the unit the file must use (a unit slip is refused)
 VALUE_RANGE = {"Lp": (0.0, 100.0, "µm"), "mu_app": (1.0, 1e5, "Pa·s"), "stiffness": (1e-2, 1e2, "nN/µm"),
                "force": (-1e2, 1e3, "nN"), "threshold_dP": (0.1, 1e4, "Pa"), "recovery_s": (1e-2, 1e4, "s"),
-               "transit_s": (1e-4, 1e4, "s")}
+               "recovery_Tmu": (1e-4, 1e3, "µm/s"), "transit_s": (1e-4, 1e4, "s")}
 
 
 def _condition(row) -> tuple:
