@@ -125,6 +125,7 @@ LOOP_COLUMNS = """data columns (CSV, UTF-8, '#' lines are notes; one row per mea
   kind       Lp (aspirated length, um, at t_s) | mu_app (apparent viscosity, Pa s, m = 6 relation) |
              stiffness (indentation stiffness, nN/um, Worthen 1989 protocol) | force (indentation force, nN, at t_s) |
              threshold_dP (entry threshold, Pa) | recovery_s (recovery time, s, aspect0 -> aspect_end) |
+             recovery_Tmu (the recovery's Newtonian-drop tension/viscosity, um/s) |
              transit_s (transit time, s, first to last contact); definitions in docs/loop.md
   dP_Pa      excess pressure (Pa; Lp, mu_app and transit_s rows)
   R_p_um     pipette radius (um; Lp, mu_app and threshold_dP rows, below R_cell_um)
@@ -135,7 +136,7 @@ LOOP_COLUMNS = """data columns (CSV, UTF-8, '#' lines are notes; one row per mea
   role       fit | heldout (held-out rows are predicted, not fitted)
   source     where the value comes from (a repeated kind + conditions + source is refused)
   fmlp_M     optional: fMLP concentration (M), 0 when absent
-  aspect0, aspect_end          recovery_s rows: the released cell's aspect ratio and the one timed to
+  aspect0, aspect_end          recovery_s, recovery_Tmu rows: the released cell's aspect ratio and the one timed to
   R_min_um, a_um[, R_cap_um]   transit_s rows: throat radius, the constriction's radius of curvature and the
                                straight sections' radius (default 1.25 R_cell), um"""
 
