@@ -119,9 +119,10 @@ def test_the_forward_model_predicts_every_kind_and_scales_the_drop():
 
 def test_a_recovery_read_as_tension_over_viscosity():
     """A recovery_Tmu row is what a Newtonian-drop analysis of the recovery reports: for a
-    constant-tension liquid drop it is γ/μ (to round-off) whatever the window, while the
-    recovery_s row over that window depends on it; a shear-thinning cell (b = 0.3, μ at
-    1/s) recovers at low rates, where it is more viscous, so its γ/μ reads lower."""
+    constant-tension liquid drop it is γ/μ (to round-off) whatever the window (the window
+    sets the time, not the ratio); a shear-thinning cell (b = 0.3, μ at 1/s) recovers at
+    low rates, where it is more viscous: its ratio reads lower and its time longer (coarse:
+    0.040 against 0.27 µm/s, 86 against 16 s)."""
     rows = dict(kind=["recovery_Tmu", "recovery_Tmu", "recovery_s"], dP=[np.nan] * 3, R_p=[np.nan] * 3,
                 R_cell=[R] * 3, t=[np.nan] * 3, value=[0.3, 0.3, 15.0], sigma=[0.075, 0.075, 3.0],
                 role=["fit"] * 3, source=["s"] * 3, aspect0=[1.3, 1.6, 1.6], aspect_end=[1.05, 1.2, 1.2])
