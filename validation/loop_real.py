@@ -99,6 +99,7 @@ def run(resolution: str, workers: int) -> dict:
 
     t0 = time.perf_counter()
     data = read_measurements(DATA)
+    data.path = str(DATA.relative_to(ROOT))  # the report names the file as the repository does
     print("paper cell ...", flush=True)
     paper = _paper_cell(data, resolution)
     tp = tension_prior(TENSIONS)
@@ -113,11 +114,14 @@ def run(resolution: str, workers: int) -> dict:
 
 def from_report(resolution: str, workers: int, wall_s: float) -> dict:
     """The run's record rebuilt from the loop's own report (written by :func:`run` before the
-    page): the paper cell's predictions made again (FE), the loop's wall time as measured."""
-    from inference.loop import read_measurements
+    page): the paper cell's predictions made again (FE), the loop's wall time as measured,
+    and the loop's report.md and figure written again from its report.json."""
+    from inference.loop import read_measurements, write_report
 
     data = read_measurements(DATA)
+    data.path = str(DATA.relative_to(ROOT))
     rep = json.loads((OUT / "loop_real" / "report.json").read_text())
+    write_report(rep, data, OUT / "loop_real")
     return dict(resolution=resolution, workers=workers, wall_s=wall_s, paper_cell=_paper_cell(data, resolution),
                 loop=rep, data=str(DATA.relative_to(ROOT)))
 

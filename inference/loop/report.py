@@ -301,7 +301,9 @@ def _md_notes(report: dict) -> list:
     if a.get("profile"):
         w = a["profile"].get("levels", {}).get("0.999")
         if w:
-            lines.append(f"- {a['effect']}: 99.9 % profile interval [{max(w['lo'], 0.0):.3g}, {w['hi']:.3g}].")
+            # clipped at the parameter's own lower bound (below 0 for a two-sided effect)
+            lo = max(w["lo"], candidate(a["effect"]).lower) if a["effect"] in LIBRARY_NAMES else w["lo"]
+            lines.append(f"- {a['effect']}: 99.9 % profile interval [{lo:.3g}, {w['hi']:.3g}].")
     return lines
 
 
