@@ -221,6 +221,7 @@ def page(res: dict) -> list[str]:
         for j, (_, lv, what, src) in enumerate(lits):
             L.append(f"| {n if j == 0 else ''} | {val if j == 0 else ''} | {lv} | {what} | {src} |")
     L += _lab_factors(data, fitted)
+    L += _floor(data, rep, preds[-1][1])
     L += ["", "## Held-out predictions (the final model, fitted without these rows)", "",
           "| row | measured ± σ | predicted | (pred − meas)/σ |", "|---|---|---|---|"]
     fin = preds[-1][1]
@@ -232,6 +233,56 @@ def page(res: dict) -> list[str]:
           "![standardised residuals per source and stage](loop_real.png)", "",
           "Full loop report: `docs/validation/loop_real/report.md`."]
     return L
+
+
+def _floor(data, rep: dict, pred) -> list[str]:
+    """The page's paragraph on the misfit that the tension rows and the Newtonian
+    laboratory's rows leave whatever the cell: with the final model's other groups at
+    b + Δb ≤ 0 (Newtonian), a threshold scales as γ (static), a liquid drop's μ_app as its
+    group's μ (the threshold's share of the row's pressure left out) and a recovery_Tmu row
+    as γ/μ; the least squares over (ln γ, ln μ of that group) of those rows is a floor of
+    χ² that no other parameter moves (each other row has one of its own: Tsai's two
+    viscosities μ and b, Worthen's stiffness its factor). Empty when the final model is
+    another."""
+    p = rep.get("after", {}).get("params", {}) if rep.get("chosen") else {}
+    names = {e["name"] for e in rep.get("effects", [])}
+    if names != {"shear_b", "shear_b_lab"} or p["shear_b"]["median"] + p["shear_b_lab"]["median"] > 0.0:
+        return []
+    from scipy.optimize import least_squares
+
+    fit = data.role == "fit"
+    ref = next((g for g in dict.fromkeys(data.lab)), "")
+    thr = np.flatnonzero(fit & (data.kind == "threshold_dP"))
+    newt = np.flatnonzero(fit & (data.lab != ref) & np.isin(data.kind, ("mu_app", "recovery_Tmu")))
+    groups = sorted(set(data.lab[newt]))
+    if len(thr) == 0 or len(newt) == 0 or len(groups) != 1:
+        return []
+    rows = np.concatenate([thr, newt])
+    pred = np.asarray(pred, float)
+    sig = data.sigma[rows] / data.value[rows]
+    # exponents of (γ, μ_group) in each row's prediction
+    eg = np.array([1.0] * len(thr) + [1.0 if data.kind[i] == "recovery_Tmu" else 0.0 for i in newt])
+    em = np.array([0.0] * len(thr) + [-1.0 if data.kind[i] == "recovery_Tmu" else 1.0 for i in newt])
+
+    def res(x):
+        return (np.log(pred[rows] / data.value[rows]) + eg * x[0] + em * x[1]) / sig
+
+    sol = least_squares(res, np.zeros(2))
+    chi2 = float(np.sum(sol.fun ** 2))
+    dof = int(fit.sum()) - len(rep["after"]["x"])
+    return ["", "## The misfit no cell of the library removes", "",
+            f"In the final model the `{groups[0]}` group is Newtonian (b + Δb ≤ 0 is clipped to 0), so its "
+            "viscosity rows scale as its μ (μ_app, up to the threshold's share of the row's pressure, under 1 %) "
+            "and as γ/μ (recovery_Tmu, exactly), and every threshold as γ. The least squares over γ and that group's μ "
+            f"of these {len(rows)} rows (" + ", ".join(f"{data.kind[i]} {_short(data.source[i])}" for i in rows)
+            + f") leaves χ² = {chi2:.2f} at γ × {math.exp(sol.x[0]):.3g}, μ × {math.exp(sol.x[1]):.3g} "
+            f"(residuals " + ", ".join(f"{v:+.2f}" for v in sol.fun) + " σ); each other fitted row has a parameter "
+            f"of its own. With {dof} degree(s) of freedom that is χ²/dof ≥ {chi2 / max(dof, 1):.2f} for any "
+            "parameters of this model. Shear-thinning in that group (b > 0) makes the small, slow recovery "
+            "more viscous, not less (tests/test_loop_kinds.py: b = 0.3 reads 0.040 against 0.27 µm/s), and the library's viscous nucleus slows a small and a large recovery "
+            "alike (data/measured/hochmuth1993_recovery.csv): the two thresholds (two laboratories' tensions at "
+            "one pipette) and the group's large-deformation viscosity against its small-deformation recovery "
+            "are what is left."]
 
 
 def _lab_factors(data, fitted: dict) -> list[str]:
