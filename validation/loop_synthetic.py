@@ -223,16 +223,22 @@ def main():
     tasks = []
     if args.part in ("all", "effects"):
         only = [e for e in args.only.split(",") if e]
-        unknown = set(only) - set(SYNTHETIC_SIZES)
+        unknown = set(only) - set(SYNTHETIC_SIZES) - {"outside"}
         if unknown or (only and args.part != "effects"):
-            ap.error(f"--only takes effects of the library ({', '.join(SYNTHETIC_SIZES)}) with --part effects")
+            ap.error(f"--only takes effects of the library ({', '.join(SYNTHETIC_SIZES)}) or 'outside' (the "
+                     "effect outside the library) with --part effects")
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        tasks += [("effect", e, 100 + s) + common for e in (only or SYNTHETIC_SIZES) for s in seeds]
-        if not only:
+        tasks += [("effect", e, 100 + s) + common for e in (only or SYNTHETIC_SIZES) if e != "outside" for s in seeds]
+        if not only or "outside" in only:
             tasks += [("outside", "shear_thickening", 300 + s) + common for s in seeds]
     if args.part in ("all", "controls"):
         tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
+    if args.part == "controls" and (OUT / "loop_synthetic_controls.json").exists():
+        # the controls of other seeds or designs stay as they were
+        old = json.loads((OUT / "loop_synthetic_controls.json").read_text())
+        rerun = {(t[2], t[-1]) for t in tasks}
+        rows = [r for r in old["rows"] if (r.get("seed"), _design(r)) not in rerun]
     if args.part == "reference":
         from inference.loop import LEVEL_EFFECTS
 
@@ -282,10 +288,9 @@ def main():
     eff = [r for r in rows if r["kind"] == "effect"]
     ctl = [r for r in rows if r["kind"] == "control"]
     out = [r for r in rows if r["kind"] == "outside"]
-    ok_eff = [r for r in eff if r["flagged"] and r["first"] == r["effect"] and r["chosen"] == r["effect"]
-              and r["chi2_dof_after"] <= 1.5 and r.get("covered")]
-    ok_ctl = [r for r in ctl if not r["flagged"] and r["chosen"] is None]
-    ok_out = [r for r in out if r["flagged"] and r["chosen"] is None]
+    ok_eff = [r for r in eff if _effect_ok(r)]
+    ok_ctl = [r for r in ctl if _control_ok(r)]
+    ok_out = [r for r in out if _outside_ok(r)]
     cov = [r for r in eff if "covered" in r]
     refs = [r for r in eff if r.get("fine_fit") and "estimate" in r]
     summary = dict(effects_passed=len(ok_eff), effects_total=len(eff), controls_clean=len(ok_ctl),
@@ -334,7 +339,18 @@ def main():
         lines += ["", "## Other pipette designs", "",
                   "The same loop on data whose pressures are each made with several pipette radii (every pressure "
                   "with each; 240 Pa held out at each), for effects the base design does not tell apart. Not "
-                  "counted in the acceptance above.", "",
+                  "counted in the acceptance above. By design (the counts of the acceptance, on the rows run so "
+                  "far):", ""]
+        for dz in dict.fromkeys(_design(r) for r in designs):
+            dr_ = [r for r in designs if _design(r) == dz]
+            de = [r for r in dr_ if r["kind"] == "effect"]
+            dc = [r for r in dr_ if r["kind"] == "control"]
+            do = [r for r in dr_ if r["kind"] == "outside"]
+            lines.append(f"- {'/'.join(f'{v:g}' for v in dz)} µm: one-effect rows "
+                         f"{sum(map(_effect_ok, de))} / {len(de)} ({', '.join(sorted({r['effect'] for r in de}))}); "
+                         f"controls clean {sum(map(_control_ok, dc))} / {len(dc)}; outside the library "
+                         f"{sum(map(_outside_ok, do))} / {len(do)}.")
+        lines += ["",
                   "| case | pipettes (µm) | seed | flagged | named first | chosen | χ²/dof before → after | held-out RMS σ "
                   "before → after | estimate [95 %] | covered | fine model's own fit [95 %] | s |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -345,6 +361,23 @@ def main():
         versions[v] = versions.get(v, 0) + 1
     lines += ["", "Runs by oracle version: " + ", ".join(f"{v}: {n}" for v, n in sorted(versions.items())) + "."]
     write_outputs("loop_synthetic", dict(summary=summary, runs=rows, other_designs=designs), lines)
+
+
+def _effect_ok(r) -> bool:
+    """A one-effect row passes: flagged, its effect named first and chosen, χ²/dof after ≤ 1.5
+    and the truth inside the 95 % interval."""
+    return bool(r["flagged"] and r["first"] == r["effect"] and r["chosen"] == r["effect"]
+                and r["chi2_dof_after"] <= 1.5 and r.get("covered"))
+
+
+def _control_ok(r) -> bool:
+    """A control (base-model data) is clean: no misfit flagged, no effect chosen."""
+    return bool(not r["flagged"] and r["chosen"] is None)
+
+
+def _outside_ok(r) -> bool:
+    """The out-of-library case passes: misfit flagged, no candidate blamed."""
+    return bool(r["flagged"] and r["chosen"] is None)
 
 
 def _row_line(r, fr, design: bool = False) -> str:
