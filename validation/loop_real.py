@@ -279,8 +279,9 @@ def _floor(data, rep: dict, pred) -> list[str]:
             f"(residuals " + ", ".join(f"{v:+.2f}" for v in sol.fun) + " σ); each other fitted row has a parameter "
             f"of its own. With {dof} degree(s) of freedom that is χ²/dof ≥ {chi2 / max(dof, 1):.2f} for any "
             "parameters of this model. Shear-thinning in that group (b > 0) makes the small, slow recovery "
-            "more viscous, not less (tests/test_loop_kinds.py: b = 0.3 reads 0.040 against 0.27 µm/s), and the library's viscous nucleus slows a small and a large recovery "
-            "alike (data/measured/hochmuth1993_recovery.csv): the two thresholds (two laboratories' tensions at "
+            "more viscous, not less (tests/test_loop_kinds.py: b = 0.3 reads 0.040 against 0.27 µm/s), and "
+            "the library's viscous nucleus slows a small and a large recovery alike "
+            "(data/measured/hochmuth1993_recovery.csv): the two thresholds (two laboratories' tensions at "
             "one pipette) and the group's large-deformation viscosity against its small-deformation recovery "
             "are what is left."]
 
