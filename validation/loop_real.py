@@ -251,7 +251,7 @@ def _floor(data, rep: dict, pred) -> list[str]:
     from scipy.optimize import least_squares
 
     fit = data.role == "fit"
-    ref = next((g for g in dict.fromkeys(data.lab)), "")
+    ref = data.lab[0]  # the reference group: the first in the file (Forward.labs)
     thr = np.flatnonzero(fit & (data.kind == "threshold_dP"))
     newt = np.flatnonzero(fit & (data.lab != ref) & np.isin(data.kind, ("mu_app", "recovery_Tmu")))
     groups = sorted(set(data.lab[newt]))
@@ -269,7 +269,7 @@ def _floor(data, rep: dict, pred) -> list[str]:
 
     sol = least_squares(res, np.zeros(2))
     chi2 = float(np.sum(sol.fun ** 2))
-    dof = int(fit.sum()) - len(rep["after"]["x"])
+    dof = rep["after"]["dof"]
     return ["", "## The misfit no cell of the library removes", "",
             f"In the final model the `{groups[0]}` group is Newtonian (b + Δb ≤ 0 is clipped to 0), so its "
             "viscosity rows scale as its μ (μ_app, up to the threshold's share of the row's pressure, under 1 %) "

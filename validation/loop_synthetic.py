@@ -235,10 +235,7 @@ def main():
         tasks += [("control", None, 200 + s) + common for s in range(args.controls)]
     rows = []
     if args.part == "controls" and (OUT / "loop_synthetic_controls.json").exists():
-        # the controls of other seeds or designs stay as they were
-        old = json.loads((OUT / "loop_synthetic_controls.json").read_text())
-        rerun = {(t[2], t[-1]) for t in tasks}
-        rows = [r for r in old["rows"] if (r.get("seed"), _design(r)) not in rerun]
+        rows = _kept(OUT / "loop_synthetic_controls.json", tasks)  # the controls of other seeds or designs
     if args.part == "reference":
         from inference.loop import LEVEL_EFFECTS
 
@@ -254,9 +251,7 @@ def main():
         return
     if args.part == "effects" and args.only:
         # the rows of the other effects (and the outside case) stay as they were
-        old = json.loads((OUT / "loop_synthetic_effects.json").read_text())
-        rerun = {(t[1], t[2], t[-1]) for t in tasks}
-        rows = [r for r in old["rows"] if (r.get("effect"), r.get("seed"), _design(r)) not in rerun]
+        rows = _kept(OUT / "loop_synthetic_effects.json", tasks)
 
     def save(final: bool):
         # each part's rows so far (a run cut short keeps what it finished)
@@ -361,6 +356,14 @@ def main():
         versions[v] = versions.get(v, 0) + 1
     lines += ["", "Runs by oracle version: " + ", ".join(f"{v}: {n}" for v, n in sorted(versions.items())) + "."]
     write_outputs("loop_synthetic", dict(summary=summary, runs=rows, other_designs=designs), lines)
+
+
+def _kept(path, tasks) -> list:
+    """The rows of the part file ``path`` that ``tasks`` do not rerun: a row is rerun by a
+    task of its effect (None for a control), seed and pipette design."""
+    rerun = {(t[1], t[2], t[-1]) for t in tasks}
+    rows = json.loads(path.read_text())["rows"]
+    return [r for r in rows if (r.get("effect"), r.get("seed"), _design(r)) not in rerun]
 
 
 def _effect_ok(r) -> bool:

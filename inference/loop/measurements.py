@@ -24,6 +24,7 @@ KINDS = {"Lp": "aspirated length L_p (µm) at time t_s", "mu_app": "apparent vis
                       "(capillary radius R_cap_um, default 1.25 R_cell) under dP_Pa, first to last contact"}
 INDENT_KINDS = ("stiffness", "force")  # rows made by an indentation
 PIPETTE_KINDS = ("Lp", "mu_app", "threshold_dP")  # rows with a pipette (R_p, and dP but for the threshold)
+RECOVERY_KINDS = ("recovery_s", "recovery_Tmu")  # rows of a released cell's recovery (aspect0, aspect_end)
 LOG_KINDS = ("mu_app", "stiffness", "threshold_dP", "recovery_s", "recovery_Tmu", "transit_s")  # relative errors
 # the optional condition columns of the newer kinds (NaN where a row does not use them)
 CONDITIONS = {"aspect0": ("aspect0", 1.0), "aspect_end": ("aspect_end", 1.0), "R_min": ("R_min_um", 1e-6),
@@ -169,7 +170,7 @@ def read_measurements(path) -> Measurements:
                 out[k].append(1.25 * out["R_cell"][-1] if k in used else nan)
         if kind in PIPETTE_KINDS and out["R_p"][-1] >= out["R_cell"][-1]:
             raise DataError(f"{where}: the pipette (R_p) must be narrower than the cell (R_cell)")
-        if kind in ("recovery_s", "recovery_Tmu") and not 1.0 < out["aspect_end"][-1] < out["aspect0"][-1] <= 3.0:
+        if kind in RECOVERY_KINDS and not 1.0 < out["aspect_end"][-1] < out["aspect0"][-1] <= 3.0:
             raise DataError(f"{where}: a recovery needs 1 < aspect_end < aspect0 <= 3, got aspect0 "
                             f"{out['aspect0'][-1]:g}, aspect_end {out['aspect_end'][-1]:g}")
         if kind == "transit_s" and not (out["R_min"][-1] < out["R_cell"][-1] <= out["R_cap"][-1]):
