@@ -206,7 +206,8 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--part", choices=["all", "effects", "controls", "reference", "report"], default="all",
                     help="reference: the fine model's own fit of each aspiration effect row's data, added to its row "
-                         "of docs/validation/loop_synthetic_effects.json (about 5 min a row)")
+                         "of docs/validation/loop_synthetic_effects.json (about 5 min a row at one pipette); the "
+                         "rows of the --pipettes design and the --seeds, --first-seed draws, of --only's effects")
     ap.add_argument("--only", default="",
                     help="with --part effects: rerun only these effects (comma-separated) and keep the other "
                          "rows of docs/validation/loop_synthetic_effects.json")
@@ -244,8 +245,10 @@ def main():
         path = OUT / "loop_synthetic_effects.json"
         part = json.loads(path.read_text())
         only = [e for e in args.only.split(",") if e]
+        seeds = range(100 + args.first_seed, 100 + args.first_seed + args.seeds)
         for row in part["rows"]:
-            if row["kind"] == "effect" and row["effect"] not in LEVEL_EFFECTS and (not only or row["effect"] in only):
+            if (row["kind"] == "effect" and row["effect"] not in LEVEL_EFFECTS and (not only or row["effect"] in only)
+                    and _design(row) == pipettes and row["seed"] in seeds):
                 row["fine_fit"] = reference(row, dr, disc, args.n_times)
                 path.write_text(json.dumps(part, indent=1))
         return
