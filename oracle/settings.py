@@ -18,10 +18,13 @@ _PRESETS = {
 #: The preset names, coarsest first.
 RESOLUTIONS = tuple(_PRESETS)
 
-# what an experiment changes in every preset: indentation refines the contact zone and
-# redistributes the surface later (oracle.experiments.indent.indent_resolution says why)
+# what an experiment changes in every preset: indentation refines the contact zone,
+# redistributes the surface later, integrates the Maxwell law with the exponential update
+# and leaves the body-shaped edges to the body (oracle.experiments.indent.indent_resolution
+# says why)
 _EXPERIMENT_PRESETS = {
-    "indent": dict(contact_factor=0.25, h_min_factor=0.2, short_edge_ratio=0.42),
+    "indent": dict(contact_factor=0.25, h_min_factor=0.2, short_edge_ratio=0.42, time_scheme="exponential",
+                   spline_near_bodies=False),
 }
 
 

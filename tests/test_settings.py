@@ -11,7 +11,8 @@ from oracle.settings import RESOLUTIONS, Resolution, run_settings
 from oracle.units import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
-INDENT_CHANGES = dict(contact_factor=0.25, h_min_factor=0.2, short_edge_ratio=0.42)
+INDENT_CHANGES = dict(contact_factor=0.25, h_min_factor=0.2, short_edge_ratio=0.42, time_scheme="exponential",
+                      spline_near_bodies=False)
 
 
 def test_the_presets_coarsest_first():
@@ -29,7 +30,7 @@ def test_a_settings_object_is_its_own_resolution_for_every_experiment():
     assert Resolution.resolve(r) is r and Resolution.resolve(r, "indent") is r
 
 
-def test_indentation_changes_its_contact_zone_only():
+def test_indentation_changes_its_contact_zone_redistribution_and_time_scheme_only():
     from oracle.experiments.indent import indent_resolution
 
     for n in RESOLUTIONS:
@@ -49,22 +50,24 @@ def test_an_unknown_name_is_one_user_error(bad):
 
 
 def test_campaign_keys_of_each_preset_are_unchanged(monkeypatch):
-    """The keys a campaign gives a design point at each preset (oracle 0.5.1)."""
+    """The keys a campaign gives a design point at each preset: transit's as at oracle 0.5.1
+    (its settings are those of 0.5.1), indentation's as at 0.6.0 (its presets changed)."""
     import oracle
     import oracle.campaign as campaign
 
-    monkeypatch.setattr(oracle, "__version__", "0.5.1")  # the records' version (oracle.experiments.protocol)
     transit = dict(R_star=0.8, a_star=2.0, gamma_star=0.5, inv_G_star=0.0)
     indent = dict(lam_V_over_R=0.05, gamma_over_GR=0.1)
-    keys = {(exp, n): campaign.make_job(p, n, exp).key
-            for exp, p in (("transit", transit), ("indent", indent)) for n in RESOLUTIONS}
+    keys = {}
+    for exp, p, version in (("transit", transit, "0.5.1"), ("indent", indent, "0.6.0")):
+        monkeypatch.setattr(oracle, "__version__", version)  # the records' version (oracle.experiments.protocol)
+        keys.update({(exp, n): campaign.make_job(p, n, exp).key for n in RESOLUTIONS})
     assert keys == {
         ("transit", "coarse"): "a551c0d5125dfc3dd3a43c61dbc7a988",
         ("transit", "default"): "d67b67f373e6bdd2b541c6349ccde0e8",
         ("transit", "fine"): "c15d139b3639e4c222d19b552c59183a",
-        ("indent", "coarse"): "38e44cac18452961524704826d6b3765",
-        ("indent", "default"): "7ba1a4e3bb370d158a0caa8072e049df",
-        ("indent", "fine"): "7066598af9f4486554bd98a8782efb5e",
+        ("indent", "coarse"): "5d92641b0a392ab21735fbc78fb59b87",
+        ("indent", "default"): "a5bd1bdbe5440958aa00436b4ecdadef",
+        ("indent", "fine"): "03841c18b9e4f82a72838d2d876080d7",
     }
     for job in (campaign.make_job(transit, "fine"), campaign.make_job(indent, "fine", "indent")):
         assert campaign.compute_key(campaign.failed_record(job, "why")) == job.key

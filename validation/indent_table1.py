@@ -217,8 +217,8 @@ def render(out, rate, stem, upper):
            f"resolution is {100 * c['default_error']:+.2f} % off it and h/2 {100 * c['h2_error']:+.2f} %."
            if asymptotic else ": the three levels are not in the asymptotic range, so no Richardson estimate is "
            "given."),
-          "", f"Acceptance (h/2 and dt/2 each change the stiffness by ≤ 1 %): h/2 {100 * abs(c['d1']):.3f} %, dt/2 "
-          f"{100 * abs(c['dt2']):.3f} %: {'PASS' if max(abs(c['d1']), abs(c['dt2'])) <= 0.01 else 'FAIL'}. The "
+          "", f"Acceptance (h/2 and dt/2 each change the stiffness by ≤ 0.3 %): h/2 {100 * abs(c['d1']):.3f} %, dt/2 "
+          f"{100 * abs(c['dt2']):.3f} %: {'PASS' if max(abs(c['d1']), abs(c['dt2'])) <= 0.003 else 'FAIL'}. The "
           f"refinement next to the indenter alone (contact edge h/8, smallest edge h/10) moves the stiffness "
           f"{100 * c['corner']:+.2f} % (force change at h/2 along the loading stroke: " +
           ", ".join(f"{100 * v:+.2f} % at {float(d):g} µm" for d, v in c["force_change"].items()) + ").",
@@ -227,9 +227,10 @@ def render(out, rate, stem, upper):
     if scan:
         k = np.array([r["stiffness"] for r in scan])
         L += ["Reproducibility of a default run: the stiffest set over several step bounds (steps per stroke). "
-              "Each re-mesh transfers the stress and smooths its peak at the indenter's corner (the force drops by "
-              "0.1–0.3 % there), and where the re-meshes fall moves with the step, so the spread of this scan is the "
-              "mesh-to-mesh scatter of one default run and its trend the time-step error:", "",
+              "Where the re-meshes fall, and which step each surface node reaches the punch in, moves with the "
+              "step, so the spread of this scan is the mesh-to-mesh and contact-to-contact scatter of one default "
+              "run and its trend the time-step error (the transfer itself carries a homogeneous stress exactly: "
+              "remesh_transfer.md):", "",
               "| steps per stroke | stiffness (nN/µm) | re-meshes | wall (s) |", "|---|---|---|---|"]
         for r in scan:
             L.append(f"| {r['steps_per_stroke']} | {r['stiffness']:.4f} | {r['remeshes']} | {r['wall_s']:.0f} |")
@@ -238,11 +239,9 @@ def render(out, rate, stem, upper):
         slope = float(np.polyfit([1.0 / r["steps_per_stroke"] for r in scan], k, 1)[0]) / 300.0
         L += ["", f"Mean {mean:.4f} nN/µm, sd {100 * sd / mean:.2f} %, range {100 * (k.max() - k.min()) / mean:.2f} %; "
               f"a straight line in the step (1/steps) gives {100 * slope / mean:+.2f} % from dt to 0 at 300 steps per "
-              f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %." + (" (With the "
-              "transit presets' redistribution rule, an edge below 0.5 of its target, the same scan gave 3.4966, "
-              "3.5080, 3.4981, 3.4661 and 3.4792: sd 0.45 %, 22 re-meshes a run. The indentation presets now wait "
-              "for 0.42, `oracle.experiments.indent.indent_resolution`; 0.35 gave sd 0.18 % here but lowered the "
-              "mean by 1.2 % elsewhere in the emulator's box, docs/oracle.md.)" if rate == DEFAULT_RATE else "")]
+              f"stroke. Against the mean, h/2 changes the stiffness by {100 * (h2 / mean - 1):+.2f} %. Acceptance "
+              f"(sd ≤ 0.05 %): {'PASS' if sd / mean <= 5e-4 else 'FAIL'}. The same scan with backward Euler and every "
+              "edge splined is in time_scheme.md (sd 0.51 %)."]
     if upper:
         L += ["", "Against the upper-convected law (indent_table1_upper.md):", "",
               "| fMLP (M) | corotational | upper-convected | ratio |", "|---|---|---|---|"]

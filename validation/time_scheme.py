@@ -1,8 +1,9 @@
 """The time step of a whole FE run: the stiffest Table 1 indentation at default resolution
 at 200–1200 steps per stroke, with the Maxwell law integrated by backward Euler and by the
 exponential update (``Resolution.time_scheme``), each with the surface's mid nodes splined
-on every edge (the default) and with the edges near a body left to the body
-(``Resolution.spline_near_bodies = False``).
+on every edge and with the edges near a body left to the body
+(``Resolution.spline_near_bodies = False``). The indentation presets take the last
+variant, the exponential update with the body-shaped edges unsplined (oracle 0.6.0).
 
 The exponential update is second order on homogeneous deformations
 (docs/validation/maxwell_homogeneous.md); here the surface and mesh move by the step's
@@ -28,8 +29,9 @@ from validation._report import write_outputs
 STEPS = (200, 300, 450, 600, 900, 1200)
 SCAN = (200, 300, 450, 600, 900)  # the step-bound scan of indent_table1.md
 #: (name, Resolution changes)
-VARIANTS = (("euler", {}), ("exponential", dict(time_scheme="exponential")),
-            ("euler, bodies unsplined", dict(spline_near_bodies=False)),
+VARIANTS = (("euler", dict(time_scheme="euler", spline_near_bodies=True)),
+            ("exponential", dict(time_scheme="exponential", spline_near_bodies=True)),
+            ("euler, bodies unsplined", dict(time_scheme="euler", spline_near_bodies=False)),
             ("exponential, bodies unsplined", dict(time_scheme="exponential", spline_near_bodies=False)))
 
 
@@ -74,8 +76,9 @@ def main():
          f"Stiffest Table 1 set (G = {G:g} Pa, μ = {mu:g} Pa·s, γ = {GAMMA * 1e6:g} pN/µm), default resolution; "
          "the stiffness (least-squares slope of F against Δ over the whole loading stroke, 0–1.5 µm) at several "
          "step bounds (steps per stroke). Variants: the Maxwell update (`Resolution.time_scheme`: backward Euler "
-         "or the exponential update) and the surface's mid-node spline (`spline_near_bodies`: on every edge, the "
-         "default, or not on the edges within contact_band × h of a body, whose shape is the body's).", "",
+         "or the exponential update) and the surface's mid-node spline (`spline_near_bodies`: on every edge, or not "
+         "on the edges within contact_band × h of a body, whose shape is the body's). The indentation presets "
+         "(`oracle.experiments.indent.indent_resolution`) run the last variant.", "",
          "| variant | " + " | ".join(str(n) for n in STEPS) + " | sd over " + f"{SCAN[0]}–{SCAN[-1]}" +
          " | dt/2: 300 → 600, 600 → 1200 |", "|---|" + "---|" * (len(STEPS) + 2)]
     for v, _ in VARIANTS:

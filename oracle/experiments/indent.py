@@ -150,7 +150,12 @@ def indent_resolution(name: str = "default") -> Resolution:
     emulator's box, 0.42 keeps the mean stiffness within 0.1 % of 0.5's and cuts the spread at
     the Table 1 point from 0.43 % to 0.19 % (sd; 14–15 re-meshes instead of 18–22); 0.35
     cuts the re-meshes further but lowers the mean by 1.2 % at λV/R = 0.087, γ/(GR) = 0.013
-    (sd 0.86 %), so edges that short cost accuracy (docs/oracle.md). The settings are
+    (sd 0.86 %), so edges that short cost accuracy (docs/oracle.md). The Maxwell law is
+    integrated by the second-order exponential update and the surface edges along a body
+    keep the body's shape (no mid-node spline there): at the stiffest Table 1 point h/2
+    and dt/2 then change the stiffness by +0.07 % and +0.13 % (backward Euler with every
+    edge splined: +0.88 % and −0.91 %), and the step-bound scan's sd falls from 0.51 % to
+    0.10 % (docs/validation/indent_table1.md, time_scheme.md). The settings are
     :meth:`oracle.settings.Resolution.resolve` of ``name`` for ``"indent"``."""
     return Resolution.resolve(name, "indent")
 
