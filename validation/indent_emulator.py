@@ -52,6 +52,9 @@ def main():
     zc_lat = np.abs(Fp - Ft[ok]) / np.sqrt(np.maximum(V_lat, 1e-300))
     loo = em.loo_z()  # leave-one-out on the training runs: columns log P, log k*, scores
     log_err = np.log(Kt[ok] / kp)
+    z_signed = (Kt[ok] - kp) / ks
+    outside = [(float(zz), x) for zz, x in zip(z_signed, Xt[ok]) if abs(zz) > 1.96]
+    n_out = len(outside)
     data = dict(n_train=em.n_train_, n_failed_train=em.n_failed_, n_test=int(ok.sum()), n_failed_test=int((~ok).sum()),
                 components=int(len(em.components_)), explained=float(em.explained_[-1]), fit_s=fit_s,
                 rms_over_peak=dict(median=float(np.median(rms)), max=float(rms.max())),
@@ -61,6 +64,7 @@ def main():
                 curve_point_coverage95_latent=float(np.mean(zc_lat <= 1.96)),
                 stiffness_noise_sd_log=float(np.sqrt(em.gp_noise_[1])),
                 stiffness_test_log_error=dict(mean=float(log_err.mean()), sd=float(log_err.std(ddof=1))),
+                stiffness_test_z2_mean=float(np.mean(z_signed**2)),
                 loo_train=dict(stiffness_z2_mean=float(np.mean(loo[:, 1] ** 2)),
                                stiffness_coverage95=float(np.mean(np.abs(loo[:, 1]) <= 1.96)),
                                peak_coverage95=float(np.mean(np.abs(loo[:, 0]) <= 1.96)),
@@ -76,8 +80,8 @@ def main():
          "| metric | median | max | target | |", "|---|---|---|---|---|",
          f"| RMS force error / peak force | {100 * np.median(rms):.3f} % | {100 * rms.max():.3f} % | ≤ 1 % | "
          f"{pf(rms.max() <= 0.01)} |",
-         f"| stiffness error | {100 * np.median(np.abs(kerr)):.3f} % | {100 * np.abs(kerr).max():.3f} % | ≤ 1 % | "
-         f"{pf(np.abs(kerr).max() <= 0.01)} |", "",
+         f"| stiffness error | {100 * np.median(np.abs(kerr)):.3f} % | {100 * np.abs(kerr).max():.3f} % | ≤ 0.3 % | "
+         f"{pf(np.abs(kerr).max() <= 0.003)} |", "",
          f"95 % predictive intervals of an FE run (the GP's latent variance plus its fitted white noise, the "
          f"oracle's run-to-run jitter, sd {100 * data['stiffness_noise_sd_log']:.2f} % in the stiffness) contain "
          f"{100 * data['stiffness_coverage95']:.0f} % of the test stiffnesses and "
@@ -89,26 +93,31 @@ def main():
          f"{data['loo_train']['stiffness_z2_mean']:.2f}), {100 * data['loo_train']['peak_coverage95']:.0f} % of the "
          f"peak forces and {100 * data['loo_train']['scores_coverage95']:.0f} % of the shape scores. On the test runs "
          f"the stiffness error is {100 * data['stiffness_test_log_error']['mean']:+.2f} % ± "
-         f"{100 * data['stiffness_test_log_error']['sd']:.2f} % (mean ± sd): the test store was made with the current "
-         "presets, the training store with the earlier re-meshing rule (below), so the shortfall of the test coverage "
-         "against the training one is probably that change of the oracle; a training store regenerated with the current "
-         "presets would test it.", "",
+         f"{100 * data['stiffness_test_log_error']['sd']:.2f} % (mean ± sd); the test z-scores of the stiffness "
+         f"(FE minus emulator over the predictive sd) have mean z² {data['stiffness_test_z2_mean']:.2f}, and "
+         f"{n_out} of {len(z)} lie outside ±1.96"
+         + (": " + ", ".join(f"{zz:+.2f} at (λV/R, γ/(GR)) = ({x[0]:.3g}, {x[1]:.3g})" for zz, x in outside)
+            if outside else "") + ".", "",
+         f"Acceptance (docs/oracle.md): stiffness error ≤ 0.3 % at most, {100 * np.abs(kerr).max():.3f} %: "
+         f"{pf(np.abs(kerr).max() <= 0.003)}; 95 % intervals cover 90–98 % of the test stiffnesses, "
+         f"{100 * data['stiffness_coverage95']:.1f} % ({int(np.sum(z <= 1.96))} / {len(z)}): "
+         f"{pf(0.90 <= data['stiffness_coverage95'] <= 0.98)}.", "",
          "| λV/R | γ/(GR) | RMS/peak | stiffness error |", "|---|---|---|---|"]
     for r in sorted(data["per_run"], key=lambda r: -r["rms_over_peak"])[:10]:
         L.append(f"| {r['lam_V_over_R']:.4g} | {r['gamma_over_GR']:.4g} | {100 * r['rms_over_peak']:.3f} % | "
                  f"{100 * r['stiffness_rel_err']:+.3f} % |")
     L.append("\n(the ten worst test runs by force error)")
-    # the surface-redistribution rule each store's runs were made with (an edge below this share of its target;
-    # a setting that enters a run's settings only off its transit default of 0.5, oracle.solver.Resolution.as_dict)
-    rules = {}
+    # the settings each store's runs were made with: one oracle and one rule for training and test
+    made = {}
     for name in ("indent_train", "indent_test"):
         with SampleStore(DATA / f"{name}.h5") as st:
-            rules[name] = sorted({r.settings.get("short_edge_ratio", 0.5) for r in st.records()})
-    data["short_edge_ratio"] = rules
-    L.append(f"\nRe-meshing rule of the runs (redistribute below this share of the target edge): train "
-             f"{rules['indent_train']}, test {rules['indent_test']}. The indentation presets moved from 0.5 to 0.42 "
-             "on 2026-12-18 (docs/oracle.md): the mean stiffness stays within 0.1 %, so the emulator fitted on "
-             "the 0.5 runs is scored here against runs of the current presets.")
+            made[name] = sorted({(r.oracle_version, r.settings.get("short_edge_ratio", 0.5),
+                                  r.settings.get("time_scheme", "euler"), r.settings.get("spline_near_bodies", True))
+                                 for r in st.records()})
+    data["runs_made_with"] = {k: [list(v) for v in vs] for k, vs in made.items()}
+    L += ["", "The runs were made with (oracle version, redistribution below this share of the target edge, Maxwell "
+          "update, mid-node spline on the edges along a body): "
+          + "; ".join(f"{k}: " + ", ".join(str(tuple(v)) for v in vs) for k, vs in made.items()) + "."]
     write_outputs("indent_emulator", data, L)
 
 
