@@ -82,3 +82,20 @@ def test_remesh_transfer_setting_is_checked_and_left_out_of_keys_at_its_default(
     assert Resolution(remesh_transfer="curved").as_dict()["remesh_transfer"] == "curved"
     with pytest.raises(ValueError, match="remesh_transfer"):
         Resolution(remesh_transfer="nearest")
+
+
+def test_every_remesh_of_an_indentation_carries_uniform_and_linear_stress_exactly():
+    """The solver's own transfer at each remesh of a coarse Table 1 indentation
+    (validation/remesh_transfer.py): a homogeneous stress to round-off, a linear one to
+    round-off with the curved location, while the straight location misreads the surface
+    elements; the run's own stress keeps its integral to well under a per cent."""
+    from validation.remesh_transfer import measure
+
+    rows = measure("coarse")["rows"]
+    assert len(rows) >= 3 and any(not r["loading"] for r in rows)
+    for r in rows:
+        assert r["homogeneous_max_error"] < 1e-12
+        assert r["linear_max_error_curved"] < 1e-12
+        assert r["linear_max_error_straight"] > 1e-5
+        assert max(abs(v) for v in r["integral_change"]) < 1e-2
+        assert abs(r["volume_change"]) < 1e-4

@@ -55,6 +55,8 @@ def _design(row) -> tuple:
     if row.get("effect") == "lambda_fmlp":
         return BASE_PIPETTES
     return tuple(row.get("pipettes_um", ONE_PIPETTE))
+
+
 # the fMLP-level design (lambda_fmlp): force samples per stroke and level, time steps per stroke
 INDENT_PER_STROKE, INDENT_STEPS = 8, 100
 

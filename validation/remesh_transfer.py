@@ -34,13 +34,16 @@ from validation._report import write_outputs
 G, MU, GAMMA = 1350.0, 225.0, 31e-6
 
 
-def _weights(solver, mesh, p, mid):
-    th = solver.space(mesh)
-    return th.geometry(p, mid)
+def _geometry(solver, mesh, p, mid):
+    """The isoparametric quantities (quadrature weights ``W`` with the axisymmetric r) of
+    ``mesh`` with its vertices at ``p`` and its surface mid nodes at ``mid``."""
+    return solver.space(mesh).geometry(p, mid)
 
 
 def measure(resolution: str = "default") -> dict:
-    """Run the indentation and measure every remesh (module docstring). Returns the rows."""
+    """Run the indentation at the preset ``resolution`` and measure every remesh (module
+    docstring). Returns a dict with the run's stiffness (nN/µm) and one row per remesh:
+    its step, depth (µm) and stroke, the relative changes and the three fields' errors."""
     rows = []
     steps = [0]  # steps taken so far: the remesh's place in the run
     original = CellSolver._transfer
@@ -48,7 +51,7 @@ def measure(resolution: str = "default") -> dict:
     def recording(self, old, res, new, phase=None, phase_fraction=float("nan"), markers=None):
         out = original(self, old, res, new, phase, phase_fraction, markers)
         n_transfers = self.n_transfers
-        geo_old = _weights(self, old, old.p + res.dt * res.u_vertices, old.mid + res.dt * res.u_nodes[:, 1::2])
+        geo_old = _geometry(self, old, old.p + res.dt * res.u_vertices, old.mid + res.dt * res.u_nodes[:, 1::2])
         geo_new = new._cache["geo"]
         W0, W1 = geo_old["W"], geo_new["W"]
         t0, t1 = res.tau[..., :4], out[0][..., :4]
@@ -75,10 +78,13 @@ def measure(resolution: str = "default") -> dict:
         exact = lin(xq_new)
         lin_err = {}
         how = self.res.remesh_transfer
-        for self.res.remesh_transfer in ("straight", "curved"):
-            tl = original(self, old, dataclasses.replace(res, tau=f_old), new)[0][..., 0]
-            lin_err[self.res.remesh_transfer] = float(np.abs(tl - exact).max() / scale)
-        self.res.remesh_transfer = how
+        try:
+            for location in ("straight", "curved"):
+                self.res.remesh_transfer = location
+                tl = original(self, old, dataclasses.replace(res, tau=f_old), new)[0][..., 0]
+                lin_err[location] = float(np.abs(tl - exact).max() / scale)
+        finally:
+            self.res.remesh_transfer = how
         self.n_transfers = n_transfers
         rows.append(dict(
             remesh=n_transfers, step=steps[0], elements_old=int(old.t.shape[1]), elements_new=int(new.t.shape[1]),
@@ -103,6 +109,7 @@ def measure(resolution: str = "default") -> dict:
 
 
 def page(data: dict) -> list[str]:
+    """The page's Markdown lines from :func:`measure`'s result."""
     rows = data["rows"]
     hom = max(r["homogeneous_max_error"] for r in rows)
     lin = {k: max(r[f"linear_max_error_{k}"] for r in rows) for k in ("straight", "curved")}
