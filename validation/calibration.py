@@ -353,7 +353,7 @@ def part_fe(n, workers, n_refine=16):
          "", f"Agreement: {'PASS' if before['ok'] else 'FAIL'}.", "",
          "## Emulator refined at its own posterior (`inference.refine`)", "",
          f"{n_refine} draws of the posterior above (not the reweighted ones) run with the oracle into "
-         f"`{refine_store.relative_to(ROOT)}` (statuses {summ.by_status}; {summ.skipped} already there); the emulator "
+         f"`{refine_store.relative_to(ROOT)}` (statuses {summ.as_dict()['by_status']}; {summ.skipped} already there); the emulator "
          f"refitted on `data/indent_train.h5` plus those runs, same parameters and box; a new chain. "
          f"{after['gate']}. Effective sample size {after['ess']:.0f} of {n}; {after['failed']} FE runs failed. "
          f"FE and emulator log-likelihoods differ by {after['median_abs_ll_diff']:.2f} (median absolute).", ""]
