@@ -156,6 +156,18 @@ def with_time_scheme(material, scheme: str):
     return material
 
 
+def scheme_of(material, scheme: str) -> str:
+    """The time scheme ``material`` runs with when a preset asks for ``scheme``: the
+    preset's for the Maxwell law and for a law without history, backward Euler
+    (``"euler"``) for another law with history (the network, a shear-thinning or compound
+    cell), which has no exponential update. Experiments resolve a preset through this, so
+    a run records the scheme it used; :func:`with_time_scheme` refuses the mismatch when
+    the solver is asked for it directly."""
+    if isinstance(material, Maxwell) or not material.has_history:
+        return scheme
+    return "euler"
+
+
 def integrate_homogeneous(law: Maxwell, grad_of_t, t_end: float, dt: float, tau0=None):
     """Stress history of a material point under a prescribed homogeneous velocity
     gradient ``grad_of_t(t)`` (5,), with the same update as the FE solver: at each step

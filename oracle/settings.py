@@ -64,7 +64,9 @@ class Resolution:
     # map ("curved": a field quadratic per element is carried exactly up to the surface)
     remesh_transfer: str = "straight"
     # the Maxwell law's time integration (oracle.kinematics.SCHEMES): backward Euler, or
-    # the second-order exponential update ("exponential"; the surface moves first order)
+    # the second-order exponential update ("exponential"; the surface moves first order).
+    # An experiment runs the other laws with memory (network, shear-thinning, compound)
+    # by backward Euler whatever its preset says (oracle.materials.scheme_of)
     time_scheme: str = "euler"
     # a compound cell's nucleus: whole elements chosen at each remesh ("staircase"), or an
     # interface polyline kept as element edges and re-embedded at each remesh

@@ -543,3 +543,23 @@ def test_network_limits():
     np.testing.assert_allclose(tiny, lin, rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="non-negative"):
         Network(1.0, 1.0, 1.0, -1.0)
+
+
+def test_indentation_presets_run_laws_without_an_exponential_update_by_backward_euler():
+    """The indentation presets' exponential update is the Maxwell law's: a shear-thinning
+    or network cell runs with backward Euler and records it (the setting at its default is
+    left out of the run's settings), while the Maxwell cell records the exponential update;
+    asked for directly, the solver still refuses the mismatch."""
+    from oracle.experiments.indent import IndentProtocol, run_indent
+    from oracle.materials import scheme_of, with_time_scheme
+
+    cell = IndentProtocol(G=185.0, mu=30.8, gamma=31e-6)
+    plain = run_indent(cell, resolution="coarse", steps_per_stroke=40)
+    assert plain.status == "ok" and plain.resolution["time_scheme"] == "exponential"
+    for e in (Effects(shear_b=0.3), Effects(network_G=28.0)):
+        r = run_indent(cell, resolution="coarse", steps_per_stroke=40, effects=e)
+        assert r.status == "ok" and "time_scheme" not in r.resolution, e.active()
+    law = Network(1.0, 2.0, G_n=1.0, k0=1.0)
+    assert scheme_of(law, "exponential") == "euler" and scheme_of(Maxwell(1.0, 2.0), "exponential") == "exponential"
+    with pytest.raises(ParameterError, match="Maxwell law only"):
+        with_time_scheme(law, "exponential")

@@ -34,7 +34,7 @@ from .. import __version__
 from ..geometry import FlatPunch, Plane
 from ..effects import components
 from ..mesh import sphere_curve
-from ..materials import DEFAULT_RATE, check_rate
+from ..materials import DEFAULT_RATE, check_rate, scheme_of
 from ..solver import CellSolver, Decision, Resolution, SolverError, run_settings, simulate
 from ..status import Status
 from ..units import ParameterError
@@ -198,6 +198,10 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
     material, tension, film = components(protocol.mu, protocol.G, protocol.gamma, effects, stress_ref=S,
                                          length_ref=L, area0=4.0 * math.pi, objective_rate=objective_rate)
+    # the presets' exponential update is the Maxwell law's; a network, shear-thinning or
+    # compound cell runs (and is recorded) with backward Euler
+    if scheme_of(material, res.time_scheme) != res.time_scheme:
+        res = replace(res, time_scheme=scheme_of(material, res.time_scheme))
     solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res, film=film)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau
