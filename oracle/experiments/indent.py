@@ -174,6 +174,14 @@ def effective_resolution(protocol: IndentProtocol, resolution: str | Resolution 
     return res
 
 
+def _law_resolution(res: Resolution, material) -> Resolution:
+    """``res`` with the time scheme ``material`` runs with (:func:`oracle.materials.scheme_of`):
+    the presets' exponential update is the Maxwell law's; a network, shear-thinning or
+    compound cell runs, and is recorded, with backward Euler."""
+    scheme = scheme_of(material, res.time_scheme)
+    return res if scheme == res.time_scheme else replace(res, time_scheme=scheme)
+
+
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
                on_step=None, effects=None, objective_rate: str = DEFAULT_RATE) -> IndentResult:
     """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
@@ -198,10 +206,7 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     floor = Plane((0.0, -1.0), (0.0, 1.0), name="substrate")
     material, tension, film = components(protocol.mu, protocol.G, protocol.gamma, effects, stress_ref=S,
                                          length_ref=L, area0=4.0 * math.pi, objective_rate=objective_rate)
-    # the presets' exponential update is the Maxwell law's; a network, shear-thinning or
-    # compound cell runs (and is recorded) with backward Euler
-    if scheme_of(material, res.time_scheme) != res.time_scheme:
-        res = replace(res, time_scheme=scheme_of(material, res.time_scheme))
+    res = _law_resolution(res, material)
     solver = CellSolver(material, tension, bodies=[punch, floor], load=None, resolution=res, film=film)
     state = solver.initial_state(sphere_curve(64, 1.0, 0.0))
     t_turn = protocol.t_turn / tau
