@@ -98,7 +98,7 @@ def main():
          f"{n_out} of {len(z)} lie outside ±1.96"
          + (": " + ", ".join(f"{zz:+.2f} at (λV/R, γ/(GR)) = ({x[0]:.3g}, {x[1]:.3g})" for zz, x in outside)
             if outside else "") + ".", "",
-         f"Acceptance (docs/oracle.md): stiffness error ≤ 0.3 % at most, {100 * np.abs(kerr).max():.3f} %: "
+         f"Acceptance: stiffness error ≤ 0.3 % at most, {100 * np.abs(kerr).max():.3f} %: "
          f"{pf(np.abs(kerr).max() <= 0.003)}; 95 % intervals cover 90–98 % of the test stiffnesses, "
          f"{100 * data['stiffness_coverage95']:.1f} % ({int(np.sum(z <= 1.96))} / {len(z)}): "
          f"{pf(0.90 <= data['stiffness_coverage95'] <= 0.98)}.", "",
