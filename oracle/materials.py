@@ -150,7 +150,7 @@ def with_time_scheme(material, scheme: str):
         raise ParameterError(f"time scheme must be one of {SCHEMES}, got {scheme!r}")
     if isinstance(material, Maxwell):
         return material if material.scheme == scheme else replace(material, scheme=scheme)
-    if scheme != "euler" and material.has_history:
+    if scheme_of(material, scheme) != scheme:
         raise ParameterError(f"the {scheme} time scheme is implemented for the Maxwell law only, "
                              f"not for {type(material).__name__}")
     return material

@@ -52,7 +52,9 @@ def _design(row) -> tuple:
     """The pipette radii (µm) of a row's data: its own, one pipette of 2 µm for a row made
     before the option, and the base design for an effect across fMLP levels (indentation
     data, which no pipette enters)."""
-    if row.get("effect") == "lambda_fmlp":
+    from inference.loop import LEVEL_EFFECTS
+
+    if row.get("effect") in LEVEL_EFFECTS:
         return BASE_PIPETTES
     return tuple(row.get("pipettes_um", ONE_PIPETTE))
 
