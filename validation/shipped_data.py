@@ -7,8 +7,8 @@
   the same box plus 12 Newtonian, 76 in all. Never used for fitting.
 * ``data/indent_train.h5``: 128 Sobol points over (log λV/R_cell ∈ [0.02, 3],
   log γ/(G R_cell) ∈ [0.002, 0.2]); Table 1 sits at λV/R = 0.2125, γ/(GR) = 0.0057-0.042.
-* ``data/indent_test.h5``: 96 points over the same box, two Latin hypercubes (32 and 64
-  points, other seeds). Never used for fitting.
+* ``data/indent_test.h5``: 160 points over the same box, three Latin hypercubes (32, 64
+  and 64 points, other seeds). Never used for fitting.
 
 Resumable (``oracle.campaign``): rerun the same command and finished runs are skipped;
 ``--limit N`` runs at most N new runs per store (a chunk). Each store carries provenance
@@ -56,9 +56,12 @@ def designs():
                          box_design(64, "lhs", TRANSIT_BOX, seed=21) + _newtonian(12, "lhs", 22)),
         "indent_train": ("indent", "sobol n=128 seed=31 over INDENT_BOX",
                          box_design(128, "sobol", INDENT_BOX, seed=31)),
-        # two Latin hypercubes: the first 32 points, and 64 more that resolve a 95 % coverage to about ±2 points
-        "indent_test": ("indent", "lhs n=32 seed=41 + lhs n=64 seed=42 over INDENT_BOX",
-                        box_design(32, "lhs", INDENT_BOX, seed=41) + box_design(64, "lhs", INDENT_BOX, seed=42)),
+        # three Latin hypercubes: the first 32 points, 64 more that resolve a 95 % coverage to
+        # about ±2 points, and 64 drawn after the emulator's variance model was chosen (a
+        # design that model has never been judged on)
+        "indent_test": ("indent", "lhs n=32 seed=41 + lhs n=64 seed=42 + lhs n=64 seed=43 over INDENT_BOX",
+                        box_design(32, "lhs", INDENT_BOX, seed=41) + box_design(64, "lhs", INDENT_BOX, seed=42)
+                        + box_design(64, "lhs", INDENT_BOX, seed=43)),
     }
 
 
