@@ -14,12 +14,19 @@ F* = φ(s; x). The emulator
   component score; all GPs are over z = (log λV/R, log γ/(GR)) scaled to the unit box
   (anisotropic Matérn 5/2 + white noise, :mod:`surrogate.gp`; hyperparameters by
   maximum marginal likelihood from the starts scikit-learn's GaussianProcessRegressor
-  uses);
+  uses). The GPs of log P and log k* take an amplitude A s(z), log s a polynomial of 0,
+  2 or 5 terms in z, the one of smallest BIC (the stiffness's smoothness varies across
+  the box; a stationary amplitude gave intervals that were too narrow where γ/(GR) is
+  large); the shape scores keep a constant amplitude (a varying one overfits the
+  unloading tail);
 * predicts the mean curve P·shape and its variance to first order: P² (Σ_k var_k φ_k² +
   truncation + shape² var(log P)), the truncation error being the per-point mean square
-  of the training residual of the shapes; linear functionals of the curve such as the
-  stiffness (least-squares slope of F against depth on the loading stroke) get their
-  mean and variance the same way;
+  of the training residual of the shapes, times a factor per stroke and predicted level
+  F*/P* (:data:`VAR_EDGES`) from ``cv_folds``-fold cross-validation on the training runs:
+  near lift-off the principal components cannot follow the moving end of contact and the
+  first-order variance is several times too small there; linear functionals of the curve
+  such as the stiffness (least-squares slope of F against depth on the loading stroke)
+  get their mean and variance the same way;
 * emulates the FE stiffness k* = k / (G R_cell) itself with a GP on log k* (the FE
   slope is fitted over the solver's own, slightly non-uniform, time steps; the slope of
   the gridded curve differs from it by up to 0.5 %).
@@ -44,15 +51,19 @@ from .transit_errors import SurrogateError
 
 INPUTS = ("lam_V_over_R", "gamma_over_GR")
 FORMAT = "neutrophil-indent-emulator"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 N_GRID = 241
+AMPLITUDE_TERMS = (0, 2, 5)  # log-amplitude polynomial terms a GP may take (constant, linear, quadratic)
+VAR_EDGES = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)  # levels F*/P* of the cross-validated variance factors
 
 
 class IndentEmulator(BaseEstimator):
     """PCA + GP emulator of the scaled indentation force curve."""
 
     def __init__(self, var_tol: float = 1e-7, max_components: int = 16, n_restarts: int = 2, nu: float = 2.5,
-                 box=None, random_state: int = 0):
+                 box=None, random_state: int = 0, amplitude_terms=AMPLITUDE_TERMS, cv_folds: int = 8):
+        self.amplitude_terms = amplitude_terms
+        self.cv_folds = cv_folds
         self.var_tol = var_tol
         self.max_components = max_components
         self.n_restarts = n_restarts
@@ -65,7 +76,8 @@ class IndentEmulator(BaseEstimator):
         them; ``get_params`` (scikit-learn's) returns them as given."""
         return dict(var_tol=self.var_tol, max_components=self.max_components, n_restarts=self.n_restarts,
                     nu=self.nu, box=None if self.box is None else [list(map(float, b)) for b in self.box],
-                    random_state=self.random_state)
+                    random_state=self.random_state, amplitude_terms=[int(t) for t in self.amplitude_terms],
+                    cv_folds=int(self.cv_folds))
 
     # -- data --------------------------------------------------------------------
 
@@ -144,28 +156,10 @@ class IndentEmulator(BaseEstimator):
         self.explained_ = frac[:k]
         # GP 0: log peak; GP 1: log stiffness; GPs 2..k+1: the shape's component scores
         targets = np.column_stack([np.log(peak), np.log(Kst), scores])
-        self.gp_amp_, self.gp_ls_, self.gp_noise_, self.gp_alpha_, self.gp_L_, self.gp_offset_ = [], [], [], [], [], []
-        for j in range(targets.shape[1]):
-            y = targets[:, j]
-            off = float(y.mean())
-            var0 = max(float(np.var(y)), 1e-12)
-            kern = (gp.Constant(var0, (1e-8 * var0, 1e3 * var0)) * gp.Matern(np.full(2, 0.3), (1e-2, 1e2), nu=self.nu)
-                    + gp.White(1e-6 * var0, (1e-12 * var0, 1e-1 * var0)))
-            best, _ = gp.maximise_marginal_likelihood(kern, Z, y - off,
-                                                      gp.sklearn_starts(kern, self.n_restarts, self.random_state))
-            th = best.x
-            amp, ls, noise = float(np.exp(th[0])), np.exp(th[1:3]), float(np.exp(th[3]))
-            Kxx = _latent_kernel(amp, ls, self.nu)(Z, Z)
-            Kxx[np.diag_indices_from(Kxx)] += noise + 1e-12 * amp
-            Lc = gp.cholesky(Kxx)
-            self.gp_amp_.append(amp)
-            self.gp_ls_.append(ls)
-            self.gp_noise_.append(noise)
-            self.gp_L_.append(Lc)
-            self.gp_alpha_.append(gp.solve(Lc, y - off))
-            self.gp_offset_.append(off)
-        self.gp_amp_, self.gp_ls_, self.gp_noise_ = np.array(self.gp_amp_), np.array(self.gp_ls_), np.array(self.gp_noise_)
-        self.gp_alpha_, self.gp_L_, self.gp_offset_ = np.array(self.gp_alpha_), np.array(self.gp_L_), np.array(self.gp_offset_)
+        fits = [self._fit_gp(Z, targets[:, j], self.amplitude_terms if j < 2 else (0,)) for j in range(targets.shape[1])]
+        for name in ("amp", "ls", "coef", "noise", "L", "alpha", "offset"):
+            setattr(self, f"gp_{name}_", np.array([f[name] for f in fits]))
+        self.gp_terms_ = np.array([f["terms"] for f in fits], dtype=int)
         self.Z_train_ = Z
         self.n_train_ = int(len(Z))
         s_turn = self.s_[np.argmax(self.depth_)]
@@ -174,7 +168,86 @@ class IndentEmulator(BaseEstimator):
         w = np.zeros_like(self.s_)
         w[load] = (d - d.mean()) / np.sum((d - d.mean()) ** 2)
         self.slope_weights_ = w  # k* = w · F* (least-squares slope on the loading stroke)
+        self.var_edges_ = np.array(VAR_EDGES)
+        self.var_factor_ = np.ones((2, len(VAR_EDGES) + 1))
+        if self.cv_folds:
+            self.var_factor_ = self._cross_validated_factors(Z, F, targets[:, 0], k)
         return self
+
+    def _fit_gp(self, Z, y, amplitude_terms):
+        """One GP on unit-box points Z: amplitude A s(z), log s(z) a polynomial of 0, 2 or 5
+        terms (:data:`AMPLITUDE_TERMS`), the one of smallest BIC (−2 log L + p log n); returns
+        its hyperparameters, Cholesky factor, α and offset."""
+        off = float(y.mean())
+        var0 = max(float(np.var(y)), 1e-12)
+        best = None
+        for terms in amplitude_terms:
+            kern = (gp.Constant(var0, (1e-8 * var0, 1e6 * var0)) * gp.Matern(np.full(2, 0.3), (1e-2, 1e3), nu=self.nu)
+                    * gp.LogLinearAmplitude(np.zeros(terms), _amplitude_basis(terms), (-15.0, 15.0))
+                    + gp.White(1e-6 * var0, (1e-12 * var0, 1e-1 * var0)))
+            res, _ = gp.maximise_marginal_likelihood(kern, Z, y - off,
+                                                     gp.sklearn_starts(kern, self.n_restarts, self.random_state))
+            bic = 2 * res.fun + (len(res.x)) * np.log(len(y))
+            if best is None or bic < best[0]:
+                best = (bic, terms, res.x)
+        _, terms, th = best
+        coef = np.zeros(max(AMPLITUDE_TERMS))
+        coef[:terms] = th[3:3 + terms]
+        out = dict(amp=float(np.exp(th[0])), ls=np.exp(th[1:3]), coef=coef, noise=float(np.exp(th[-1])), terms=terms,
+                   offset=off)
+        Kxx = _latent_kernel(out["amp"], out["ls"], self.nu, coef)(Z, Z)
+        Kxx[np.diag_indices_from(Kxx)] += out["noise"] + 1e-12 * out["amp"]
+        out["L"] = gp.cholesky(Kxx)
+        out["alpha"] = gp.solve(out["L"], y - off)
+        return out
+
+    def _cross_validated_factors(self, Z, F, logP, k):
+        """Variance factors (2, len(VAR_EDGES) + 1), loading and unloading by the predicted
+        level F*/P*: the mean square of the standardised error of held-out curves in
+        ``cv_folds``-fold cross-validation (components refitted per fold, GP hyperparameters
+        kept), floored at 1. The first-order variance misses the error of a principal-
+        component basis that cannot follow the moving lift-off of the unloading stroke."""
+        rng = np.random.default_rng(self.random_state)
+        fold = np.empty(len(Z), dtype=int)
+        fold[rng.permutation(len(Z))] = np.arange(len(Z)) % self.cv_folds
+        z2, level, unload = [], [], []
+        for f in range(self.cv_folds):
+            tr, ho = fold != f, fold == f
+            shape = F[tr] / np.exp(logP[tr])[:, None]
+            mc = shape.mean(0)
+            _, _, Vt = np.linalg.svd(shape - mc, full_matrices=False)
+            comp = Vt[:k]
+            sc = (shape - mc) @ comp.T
+            trunc = np.mean((shape - mc - sc @ comp) ** 2, axis=0)
+            targets = np.column_stack([logP[tr], sc])
+            mv = [self._condition(j_gp, Z[tr], targets[:, i], Z[ho]) for i, j_gp in
+                  enumerate([0] + list(range(2, 2 + k)))]
+            m = np.column_stack([a for a, _ in mv])
+            v = np.column_stack([b for _, b in mv])
+            Fm, Fv, sh = _curve(m[:, 0], v[:, 0], m[:, 1:], v[:, 1:], mc, comp, trunc)
+            z2.append(np.divide((F[ho] - Fm) ** 2, Fv, out=np.zeros_like(Fv), where=Fv > 0))
+            level.append(sh)
+            unload.append(np.broadcast_to(self.s_ > self.s_[np.argmax(self.depth_)] + 1e-12, sh.shape))
+        z2, level, unload = np.concatenate(z2), np.concatenate(level), np.concatenate(unload)
+        b = np.searchsorted(self.var_edges_, level)
+        out = np.ones((2, len(self.var_edges_) + 1))
+        for ph in (0, 1):
+            for i in range(out.shape[1]):
+                sel = (unload == bool(ph)) & (b == i)
+                if sel.sum() >= 10:
+                    out[ph, i] = max(1.0, float(np.mean(z2[sel])))
+        return out
+
+    def _condition(self, j, Z, y, Zq):
+        """GP ``j``'s hyperparameters conditioned on (Z, y): mean and variance (noise
+        included) at Zq."""
+        kern = _latent_kernel(self.gp_amp_[j], self.gp_ls_[j], self.nu, self.gp_coef_[j])
+        Kxx = kern(Z, Z)
+        Kxx[np.diag_indices_from(Kxx)] += self.gp_noise_[j] + 1e-12 * self.gp_amp_[j]
+        Lc = gp.cholesky(Kxx)
+        off = float(y.mean())
+        m, v = gp.predict(kern, Z, gp.solve(Lc, y - off), Lc, Zq, True)
+        return m + off, v + self.gp_noise_[j]
 
     # -- prediction ----------------------------------------------------------------
 
@@ -199,7 +272,7 @@ class IndentEmulator(BaseEstimator):
             eye = np.eye(len(self.Z_train_))
             self._Linv = [solve_triangular(Lj, eye, lower=True) for Lj in self.gp_L_]
         for j in range(k) if which is None else which:
-            mj, vj = gp.predict(_latent_kernel(self.gp_amp_[j], self.gp_ls_[j], self.nu), self.Z_train_,
+            mj, vj = gp.predict(_latent_kernel(self.gp_amp_[j], self.gp_ls_[j], self.nu, self.gp_coef_[j]), self.Z_train_,
                                 self.gp_alpha_[j], self.gp_L_[j], Z, return_var,
                                 L_inv=self._Linv[j] if return_var else None)
             mean[:, j] = mj + self.gp_offset_[j]
@@ -228,12 +301,13 @@ class IndentEmulator(BaseEstimator):
         unless ``latent``, and the truncation of the components; first order)."""
         Z, one = self._prepare(X)
         m, v = self._scores(Z, return_var, which=[0] + list(range(2, len(self.gp_amp_))), latent=latent)
-        P = np.exp(m[:, :1])
-        shape = self.mean_curve_ + m[:, 2:] @ self.components_
-        F = P * shape
         if not return_var:
+            F = np.exp(m[:, :1]) * (self.mean_curve_ + m[:, 2:] @ self.components_)
             return F[0] if one else F
-        var = P**2 * (v[:, 2:] @ (self.components_**2) + self.trunc_var_ + shape**2 * v[:, :1])
+        F, var, shape = _curve(m[:, 0], v[:, 0], m[:, 2:], v[:, 2:], self.mean_curve_, self.components_,
+                               self.trunc_var_)
+        unload = self.s_ > self.s_[np.argmax(self.depth_)] + 1e-12
+        var = var * self.var_factor_[unload.astype(int)[None, :], np.searchsorted(self.var_edges_, shape)]
         return (F[0], var[0]) if one else (F, var)
 
     def predict_stiffness(self, X, return_std: bool = False, latent: bool = False):
@@ -268,7 +342,8 @@ class IndentEmulator(BaseEstimator):
     # -- persistence ---------------------------------------------------------------
 
     _ARRAYS = ("s_", "depth_", "box_lo_", "box_hi_", "mean_curve_", "components_", "trunc_var_", "explained_",
-               "gp_amp_", "gp_ls_", "gp_noise_", "gp_alpha_", "gp_L_", "gp_offset_", "Z_train_", "slope_weights_")
+               "gp_amp_", "gp_ls_", "gp_coef_", "gp_terms_", "gp_noise_", "gp_alpha_", "gp_L_", "gp_offset_", "Z_train_",
+               "slope_weights_", "var_edges_", "var_factor_")
 
     def save(self, path, provenance: dict | None = None):
         from ._h5 import atomic_file
@@ -297,10 +372,29 @@ class IndentEmulator(BaseEstimator):
         return em
 
 
-def _latent_kernel(amplitude, length_scale, nu) -> gp.Kernel:
-    """A Matérn_ν(z, z') with length scales (2,) on unit-box points: one GP's latent
-    covariance."""
-    return gp.Constant(float(amplitude)) * gp.Matern(length_scale, nu=nu)
+def _amplitude_basis(terms: int):
+    """φ(z) of the log amplitude: the first ``terms`` of (z₁, z₂, z₁², z₂², z₁z₂)."""
+    def basis(Z):
+        Z = np.asarray(Z, dtype=float)
+        return np.column_stack([Z[:, 0], Z[:, 1], Z[:, 0] ** 2, Z[:, 1] ** 2, Z[:, 0] * Z[:, 1]])[:, :terms]
+    return basis
+
+
+def _latent_kernel(amplitude, length_scale, nu, coef=None) -> gp.Kernel:
+    """A s(z) s(z') Matérn_ν(z, z') with length scales (2,) on unit-box points, log s = coef · φ(z)
+    (:func:`_amplitude_basis`, 5 coefficients; None or zeros: s = 1): one GP's latent covariance."""
+    coef = np.zeros(max(AMPLITUDE_TERMS)) if coef is None else np.asarray(coef, float)
+    return (gp.Constant(float(amplitude)) * gp.Matern(length_scale, nu=nu)
+            * gp.LogLinearAmplitude(coef, _amplitude_basis(len(coef))))
+
+
+def _curve(logP, var_logP, scores, var_scores, mean_curve, components, trunc_var):
+    """Mean curve P·shape (n, m), its first-order variance P² (Σ_k var_k φ_k² + truncation +
+    shape² var(log P)) and the shape (n, m), from the GP means and variances."""
+    P = np.exp(logP)[:, None]
+    shape = mean_curve + scores @ components
+    var = P**2 * (var_scores @ (components**2) + trunc_var + shape**2 * var_logP[:, None])
+    return P * shape, var, shape
 
 
 def _check_inputs(X):

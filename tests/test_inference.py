@@ -95,6 +95,57 @@ def test_emulator_intervals_include_the_runs_own_jitter():
     assert 0.7 < np.mean(z**2) < 1.4 and np.mean(np.abs(z) <= 1.96) >= 0.9
 
 
+def _lift_off_law(x):
+    """The law above with an unloading that loses contact at a depth set by λV/R (the cell
+    recovers more slowly than the punch retracts): a kink that moves across the grid."""
+    F, _ = law(x)
+    lam = np.atleast_2d(x)[:, 0]
+    d_off = S_TURN * (0.15 + 0.5 / (1 + 2 * lam))
+    unload = S[None, :] > S_TURN
+    F = np.where(unload, F * np.clip((DEPTH[None, :] - d_off[:, None]) / (S_TURN - d_off[:, None]), 0, 1) ** 0.5, F)
+    return F
+
+
+def test_cross_validated_factors_widen_the_curve_where_the_components_fail():
+    """With a lift-off that moves across the grid and few components, the first-order
+    variance of the unloading tail is too small; the cross-validated factors (≥ 1) widen it
+    there, so held-out tail samples are covered, and leave the loading stroke alone."""
+    from scipy.stats import qmc
+
+    def design(seed):
+        u = qmc.Sobol(2, scramble=True, seed=seed).random_base2(6)
+        return np.exp(np.log(BOX[0]) + u * (np.log(BOX[1]) - np.log(BOX[0])))
+
+    X, Xt = design(5), design(6)
+    F, Ft = _lift_off_law(X), _lift_off_law(Xt)
+    fit = dict(box=BOX, n_restarts=0, max_components=6, amplitude_terms=(0,))
+    em = IndentEmulator(**fit).fit(X, F, S, DEPTH, F @ _slope_weights())
+    raw = IndentEmulator(**fit, cv_folds=0).fit(X, F, S, DEPTH, F @ _slope_weights())
+    assert np.all(em.var_factor_ >= 1) and np.all(raw.var_factor_ == 1)
+    assert em.var_factor_[0].max() < 1.5 < em.var_factor_[1].max()
+    Fp, V = em.predict(Xt, return_var=True)
+    _, V0 = raw.predict(Xt, return_var=True)
+    tail = (S[None, :] > S_TURN) & (Ft > 0) & (Ft < 0.2 * Ft.max(1, keepdims=True))
+    cover = np.mean(np.abs(Ft - Fp)[tail] <= 1.96 * np.sqrt(V[tail]))
+    cover0 = np.mean(np.abs(Ft - Fp)[tail] <= 1.96 * np.sqrt(V0[tail]))
+    assert cover >= 0.85 and cover > cover0 + 0.05, (cover, cover0)
+
+
+def test_amplitude_terms_by_bic():
+    """A stiffness law whose wiggles grow across the box takes a varying amplitude (BIC picks
+    more than the constant); restricted to the constant, every coefficient is zero."""
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(2, scramble=True, seed=7).random_base2(7)
+    X = np.exp(np.log(BOX[0]) + u * (np.log(BOX[1]) - np.log(BOX[0])))
+    F, k = law(X)
+    k = k * np.exp(0.02 * np.exp(3 * u[:, 1]) * np.sin(12 * u[:, 0]))
+    em = IndentEmulator(box=BOX, n_restarts=0, cv_folds=0).fit(X, F, S, DEPTH, k)
+    assert em.gp_terms_[1] > 0 and np.all(em.gp_terms_[2:] == 0)
+    const = IndentEmulator(box=BOX, n_restarts=0, cv_folds=0, amplitude_terms=(0,)).fit(X, F, S, DEPTH, k)
+    assert np.all(const.gp_terms_ == 0) and np.all(const.gp_coef_ == 0)
+
+
 def test_data_files_are_checked(tmp_path):
     ok = read_stiffness("data/measured/worthen1989_stiffness.csv")
     assert ok.k.tolist() == pytest.approx([0.540e-3, 1.65e-3, 3.48e-3]) and ok.fmlp.tolist() == [0, 1e-9, 1e-6]

@@ -55,6 +55,18 @@ def main():
     z_signed = (Kt[ok] - kp) / ks
     outside = [(float(zz), x) for zz, x in zip(z_signed, Xt[ok]) if abs(zz) > 1.96]
     n_out = len(outside)
+    # the test design's parts: the first 96 runs were seen before the variance model (BIC amplitude,
+    # cross-validated curve factors) was chosen, the last 64 (seed 43) only after
+    first = np.flatnonzero(ok) < 96
+    parts = {"first 96 (LHS seeds 41, 42)": first, "last 64 (LHS seed 43)": ~first}
+    by_part = {k: dict(n=int(m.sum()), inside=int(np.sum(z[m] <= 1.96)), z2_mean=float(np.mean(z_signed[m] ** 2)))
+               for k, m in parts.items() if m.any()}
+    unload = s > s[np.argmax(d)] + 1e-12
+    regions = {"loading": np.broadcast_to(~unload, zc.shape),
+               "unloading, FE force > 0": np.broadcast_to(unload, zc.shape) & (Ft[ok] > 0),
+               "unloading, FE force 0 (after lift-off)": np.broadcast_to(unload, zc.shape) & (Ft[ok] <= 0)}
+    by_region = {k: dict(n=int(m.sum()), coverage95=float(np.mean(zc[m] <= 1.96)), z2_mean=float(np.mean(zc[m] ** 2)))
+                 for k, m in regions.items() if m.any()}
     data = dict(n_train=em.n_train_, n_failed_train=em.n_failed_, n_test=int(ok.sum()), n_failed_test=int((~ok).sum()),
                 components=int(len(em.components_)), explained=float(em.explained_[-1]), fit_s=fit_s,
                 rms_over_peak=dict(median=float(np.median(rms)), max=float(rms.max())),
@@ -64,7 +76,9 @@ def main():
                 curve_point_coverage95_latent=float(np.mean(zc_lat <= 1.96)),
                 stiffness_noise_sd_log=float(np.sqrt(em.gp_noise_[1])),
                 stiffness_test_log_error=dict(mean=float(log_err.mean()), sd=float(log_err.std(ddof=1))),
-                stiffness_test_z2_mean=float(np.mean(z_signed**2)),
+                stiffness_test_z2_mean=float(np.mean(z_signed**2)), stiffness_by_design_part=by_part,
+                curve_points_by_region=by_region, amplitude_terms=[int(t) for t in em.gp_terms_],
+                variance_edges=[float(e) for e in em.var_edges_], variance_factors=em.var_factor_.tolist(),
                 loo_train=dict(stiffness_z2_mean=float(np.mean(loo[:, 1] ** 2)),
                                stiffness_coverage95=float(np.mean(np.abs(loo[:, 1]) <= 1.96)),
                                peak_coverage95=float(np.mean(np.abs(loo[:, 0]) <= 1.96)),
@@ -98,11 +112,24 @@ def main():
          f"{n_out} of {len(z)} lie outside ±1.96"
          + (": " + ", ".join(f"{zz:+.2f} at (λV/R, γ/(GR)) = ({x[0]:.3g}, {x[1]:.3g})" for zz, x in outside)
             if outside else "") + ".", "",
-         f"Acceptance: stiffness error ≤ 0.3 % at most, {100 * np.abs(kerr).max():.3f} %: "
-         f"{pf(np.abs(kerr).max() <= 0.003)}; 95 % intervals cover 90–98 % of the test stiffnesses, "
-         f"{100 * data['stiffness_coverage95']:.1f} % ({int(np.sum(z <= 1.96))} / {len(z)}): "
-         f"{pf(0.90 <= data['stiffness_coverage95'] <= 0.98)}.", "",
-         "| λV/R | γ/(GR) | RMS/peak | stiffness error |", "|---|---|---|---|"]
+         "By part of the test design: "
+         + "; ".join(f"{k}: {v['inside']} / {v['n']} inside (mean z² {v['z2_mean']:.2f})" for k, v in by_part.items())
+         + ". The amplitude of each GP is A s(z), log s a polynomial in z with 0, 2 or 5 terms, the one of smallest "
+         f"BIC for log P and log k* (chosen: {em.gp_terms_[0]} and {em.gp_terms_[1]} terms) and constant for the "
+         "shape scores.", "",
+         "Force samples by part of the curve (95 % intervals; the curve's variance is multiplied by factors "
+         f"from {em.cv_folds}-fold cross-validation on the training runs, by stroke and predicted level F*/P*):", "",
+         "| part of the curve | samples | inside 95 % | mean z² |", "|---|---|---|---|"]
+    L += [f"| {k} | {v['n']} | {100 * v['coverage95']:.1f} % | {v['z2_mean']:.2f} |" for k, v in by_region.items()]
+    L += ["", "| F*/P* below | " + " | ".join(f"{e:g}" for e in em.var_edges_) + " | ∞ |",
+          "|---|" + "---|" * (len(em.var_edges_) + 1),
+          "| loading | " + " | ".join(f"{f:.2f}" for f in em.var_factor_[0]) + " |",
+          "| unloading | " + " | ".join(f"{f:.2f}" for f in em.var_factor_[1]) + " |", "",
+          f"Acceptance: stiffness error ≤ 0.3 % at most, {100 * np.abs(kerr).max():.3f} %: "
+          f"{pf(np.abs(kerr).max() <= 0.003)}; 95 % intervals cover 90–98 % of the test stiffnesses, "
+          f"{100 * data['stiffness_coverage95']:.1f} % ({int(np.sum(z <= 1.96))} / {len(z)}): "
+          f"{pf(0.90 <= data['stiffness_coverage95'] <= 0.98)}.", "",
+          "| λV/R | γ/(GR) | RMS/peak | stiffness error |", "|---|---|---|---|"]
     for r in sorted(data["per_run"], key=lambda r: -r["rms_over_peak"])[:10]:
         L.append(f"| {r['lam_V_over_R']:.4g} | {r['gamma_over_GR']:.4g} | {100 * r['rms_over_peak']:.3f} % | "
                  f"{100 * r['stiffness_rel_err']:+.3f} % |")
