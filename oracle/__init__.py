@@ -4,4 +4,4 @@ SI units throughout the public API; :mod:`oracle.units` is the one module that c
 to and from the dimensionless groups of Bathe et al. (2002).
 """
 
-__version__ = "0.6.0"
+__version__ = "0.6.1"

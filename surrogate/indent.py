@@ -165,8 +165,12 @@ class IndentEmulator(BaseEstimator):
         s_turn = self.s_[np.argmax(self.depth_)]
         load = self.s_ <= s_turn + 1e-12
         d = self.depth_[load]
+        q = np.zeros_like(d)  # trapezoidal weights: the oracle's slope (oracle.experiments.indent.loading_slope)
+        q[:-1] += 0.5 * np.diff(d)
+        q[1:] += 0.5 * np.diff(d)
+        dm = np.sum(q * d) / np.sum(q)
         w = np.zeros_like(self.s_)
-        w[load] = (d - d.mean()) / np.sum((d - d.mean()) ** 2)
+        w[load] = q * (d - dm) / np.sum(q * (d - dm) ** 2)
         self.slope_weights_ = w  # k* = w · F* (least-squares slope on the loading stroke)
         self.var_edges_ = np.array(VAR_EDGES)
         self.var_factor_ = np.ones((2, len(VAR_EDGES) + 1))

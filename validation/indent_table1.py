@@ -28,7 +28,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from oracle.experiments.indent import IndentProtocol, indent_resolution, run_indent  # noqa: E402
+from oracle.experiments.indent import IndentProtocol, indent_resolution, loading_slope, run_indent  # noqa: E402
 from oracle.materials import DEFAULT_RATE, RATES  # noqa: E402
 
 from validation._report import line_figure, write_outputs  # noqa: E402
@@ -43,7 +43,7 @@ def slope(r, lo, hi):
     F = r.force * 1e9
     load = r.t <= r.protocol.t_turn * (1 + 1e-9)
     w = load & (d >= lo - 1e-9) & (d <= hi + 1e-9)
-    return float(np.polyfit(d[w], F[w], 1)[0])
+    return loading_slope(d[w], F[w])
 
 
 def refinement_variants():

@@ -12,7 +12,8 @@ Bathe et al. 2002) besides the fixed geometry ratios and Δ_max / R_cell.
 
 Outputs: indenter force F(t) (compressive positive, nN), depth Δ(t), F(Δ) for both
 strokes, stiffness (least-squares slope of F against Δ on the loading stroke over the
-fit window, default the whole stroke 0–1.5 µm: the paper defines the stiffness as "the
+fit window, the squares integrated over Δ (:func:`loading_slope`), default the whole stroke
+0–1.5 µm: the paper defines the stiffness as "the
 slope of the linear, compressive portion" without a window, and the computed loading
 curve is close to linear over the whole stroke; docs/validation/indent_table1.md gives
 the slope for other windows), hysteresis (area between
@@ -182,6 +183,20 @@ def _law_resolution(res: Resolution, material) -> Resolution:
     return res if scheme == res.time_scheme else replace(res, time_scheme=scheme)
 
 
+def loading_slope(depth, force) -> float:
+    """Slope (N/m) of the straight line closest to F(Δ) over the sampled depth range in the
+    integral sense, ∫ (F − a − kΔ)² dΔ minimal (trapezoidal weights on the samples): a
+    property of the curve, not of where the solver's steps fall. A fit with one weight per
+    sample would lean towards the depths where steps are short (the first steps of a
+    stroke, after each remesh), and the stiffness would then move with the step bound.
+    depth (m) increasing, force (N), at least 3 samples."""
+    d = np.asarray(depth, dtype=float)
+    q = np.zeros_like(d)
+    q[:-1] += 0.5 * np.diff(d)
+    q[1:] += 0.5 * np.diff(d)
+    return float(np.polyfit(d, np.asarray(force, dtype=float), 1, w=np.sqrt(q))[0])
+
+
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
                on_step=None, effects=None, objective_rate: str = DEFAULT_RATE) -> IndentResult:
     """Indentation; ``effects`` (:class:`oracle.effects.Effects`) switch on effects beyond
@@ -249,7 +264,7 @@ def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default
     lo, hi = protocol.window
     win = load & (depth >= lo - 1e-15) & (depth <= hi * (1 + 1e-12))
     if win.sum() >= 3:
-        out.stiffness = float(np.polyfit(depth[win], F[win], 1)[0])
+        out.stiffness = loading_slope(depth[win], F[win])
     # hysteresis: ∮ F dΔ = ∫_load F dΔ − ∫_unload F dΔ (both over increasing Δ)
     unload = t >= t_turn * (1 - 1e-12)
     w_load = trapezoid(F[load], depth[load])
