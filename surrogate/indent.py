@@ -29,7 +29,8 @@ F* = φ(s; x). The emulator
   get their mean and variance the same way;
 * emulates the FE stiffness k* = k / (G R_cell) itself with a GP on log k* (the FE
   slope is fitted over the solver's own, slightly non-uniform, time steps; the slope of
-  the gridded curve differs from it by up to 0.5 %).
+  the gridded curve differs from it by up to 0.5 %), its variance multiplied by the mean
+  z² (if above 1) of a ``cv_folds``-fold cross-validation that refits its hyperparameters.
 
 ``extra inputs``: the input list is ``INPUTS``; an effect that adds a group extends it
 (and the store's design box) and the emulator fits over all of them.
@@ -174,9 +175,32 @@ class IndentEmulator(BaseEstimator):
         self.slope_weights_ = w  # k* = w · F* (least-squares slope on the loading stroke)
         self.var_edges_ = np.array(VAR_EDGES)
         self.var_factor_ = np.ones((2, len(VAR_EDGES) + 1))
+        self.stiffness_var_factor_ = np.float64(1.0)
         if self.cv_folds:
             self.var_factor_ = self._cross_validated_factors(Z, F, targets[:, 0], k)
+            self.stiffness_var_factor_ = np.float64(self._refit_cv_factor(Z, targets[:, 1]))
         return self
+
+    def _folds(self, n):
+        rng = np.random.default_rng(self.random_state)
+        fold = np.empty(n, dtype=int)
+        fold[rng.permutation(n)] = np.arange(n) % self.cv_folds
+        return fold
+
+    def _refit_cv_factor(self, Z, y):
+        """max(1, mean z²) of the log-stiffness GP in ``cv_folds``-fold cross-validation with
+        its hyperparameters (amplitude model included) refitted on each fold: the closed-form
+        leave-one-out keeps the hyperparameters fitted to every run, which is optimistic for a
+        kernel of up to nine of them."""
+        z2 = np.empty(len(Z))
+        fold = self._folds(len(Z))
+        for f in range(self.cv_folds):
+            tr, ho = fold != f, fold == f
+            o = self._fit_gp(Z[tr], y[tr], self.amplitude_terms)
+            m, v = gp.predict(_latent_kernel(o["amp"], o["ls"], self.nu, o["coef"]), Z[tr], o["alpha"], o["L"], Z[ho],
+                              True)
+            z2[ho] = (y[ho] - m - o["offset"]) ** 2 / (v + o["noise"])
+        return max(1.0, float(np.mean(z2)))
 
     def _fit_gp(self, Z, y, amplitude_terms):
         """One GP on unit-box points Z: amplitude A s(z), log s(z) a polynomial of 0, 2 or 5
@@ -211,9 +235,7 @@ class IndentEmulator(BaseEstimator):
         ``cv_folds``-fold cross-validation (components refitted per fold, GP hyperparameters
         kept), floored at 1. The first-order variance misses the error of a principal-
         component basis that cannot follow the moving lift-off of the unloading stroke."""
-        rng = np.random.default_rng(self.random_state)
-        fold = np.empty(len(Z), dtype=int)
-        fold[rng.permutation(len(Z))] = np.arange(len(Z)) % self.cv_folds
+        fold = self._folds(len(Z))
         z2, level, unload = [], [], []
         for f in range(self.cv_folds):
             tr, ho = fold != f, fold == f
@@ -264,7 +286,8 @@ class IndentEmulator(BaseEstimator):
         Z (only the GPs in ``which``; the other columns are NaN). The variance is that of a new
         FE run there: the GP's latent variance plus its fitted white noise, the oracle's run-to-run
         jitter at fixed resolution (re-meshing decisions that move with the inputs); ``latent``
-        leaves the noise out (the variance of the smooth mean the GP estimates)."""
+        leaves the noise out (the variance of the smooth mean the GP estimates). The log k*
+        variance is multiplied by ``stiffness_var_factor_`` (refitted cross-validation)."""
         from scipy.linalg import solve_triangular
 
         k = len(self.gp_amp_)
@@ -282,6 +305,8 @@ class IndentEmulator(BaseEstimator):
             mean[:, j] = mj + self.gp_offset_[j]
             if return_var:
                 var[:, j] = vj + (0.0 if latent else self.gp_noise_[j])
+                if j == 1:
+                    var[:, j] *= self.stiffness_var_factor_
         return mean, var
 
     def _prepare(self, X):
@@ -347,7 +372,7 @@ class IndentEmulator(BaseEstimator):
 
     _ARRAYS = ("s_", "depth_", "box_lo_", "box_hi_", "mean_curve_", "components_", "trunc_var_", "explained_",
                "gp_amp_", "gp_ls_", "gp_coef_", "gp_terms_", "gp_noise_", "gp_alpha_", "gp_L_", "gp_offset_", "Z_train_",
-               "slope_weights_", "var_edges_", "var_factor_")
+               "slope_weights_", "var_edges_", "var_factor_", "stiffness_var_factor_")
 
     def save(self, path, provenance: dict | None = None):
         from ._h5 import atomic_file

@@ -563,3 +563,20 @@ def test_indentation_presets_run_laws_without_an_exponential_update_by_backward_
     assert scheme_of(law, "exponential") == "euler" and scheme_of(Maxwell(1.0, 2.0), "exponential") == "exponential"
     with pytest.raises(ParameterError, match="Maxwell law only"):
         with_time_scheme(law, "exponential")
+
+
+def test_indentation_stiffness_is_the_integral_slope_of_its_curve(table1_indent):
+    """The stiffness is the slope of the line closest to F(Δ) in the integral sense, so it
+    does not lean towards depths where samples are dense: on a convex curve sampled ten
+    times more densely over its first tenth it is the continuous least-squares slope, where
+    one weight per sample is off by 2 %; and a run's stiffness is that slope of its own
+    loading history."""
+    from oracle.experiments.indent import loading_slope
+
+    d = np.unique(np.concatenate([np.linspace(0, 1, 21), np.linspace(0, 0.1, 41)]))
+    F = 2 * d + 0.3 * d**2  # continuous slope over [0, 1]: 2 + 0.3
+    assert loading_slope(d, F) == pytest.approx(2.3, rel=2e-4)
+    assert abs(np.polyfit(d, F, 1)[0] / 2.3 - 1) > 0.015
+    r = table1_indent
+    load = r.t <= r.protocol.t_turn * (1 + 1e-12)
+    assert r.stiffness == pytest.approx(loading_slope(r.depth[load], r.force[load]), rel=1e-12)

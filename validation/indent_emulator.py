@@ -79,6 +79,7 @@ def main():
                 stiffness_test_z2_mean=float(np.mean(z_signed**2)), stiffness_by_design_part=by_part,
                 curve_points_by_region=by_region, amplitude_terms=[int(t) for t in em.gp_terms_],
                 variance_edges=[float(e) for e in em.var_edges_], variance_factors=em.var_factor_.tolist(),
+                stiffness_variance_factor=float(em.stiffness_var_factor_),
                 loo_train=dict(stiffness_z2_mean=float(np.mean(loo[:, 1] ** 2)),
                                stiffness_coverage95=float(np.mean(np.abs(loo[:, 1]) <= 1.96)),
                                peak_coverage95=float(np.mean(np.abs(loo[:, 0]) <= 1.96)),
@@ -116,7 +117,9 @@ def main():
          + "; ".join(f"{k}: {v['inside']} / {v['n']} inside (mean z² {v['z2_mean']:.2f})" for k, v in by_part.items())
          + ". The amplitude of each GP is A s(z), log s a polynomial in z with 0, 2 or 5 terms, the one of smallest "
          f"BIC for log P and log k* (chosen: {em.gp_terms_[0]} and {em.gp_terms_[1]} terms) and constant for the "
-         "shape scores.", "",
+         f"shape scores. The log-stiffness variance is multiplied by {float(em.stiffness_var_factor_):.3f}, the mean z² "
+         f"of an {em.cv_folds}-fold cross-validation on the training runs that refits the hyperparameters (the "
+         "closed-form leave-one-out above keeps them).", "",
          "Force samples by part of the curve (95 % intervals; the curve's variance is multiplied by factors "
          f"from {em.cv_folds}-fold cross-validation on the training runs, by stroke and predicted level F*/P*):", "",
          "| part of the curve | samples | inside 95 % | mean z² |", "|---|---|---|---|"]
