@@ -188,7 +188,8 @@ def render(out, rate, stem, upper):
          + ("" if rate == DEFAULT_RATE else f" --rate {rate}") + ")", "",
          "Protocol of Bathe et al. 2002 (R_cell 4 µm, flat punch 1 µm with 0.15 µm corner, 5.1 µm/s to 1.5 µm and back), "
          f"γ = {GAMMA * 1e6:g} pN/µm, {law} Maxwell cell, default resolution. Stiffness = least-squares slope "
-         "of F against depth over the whole loading stroke (0–1.5 µm); the paper gives no window, the table below "
+         "of F against depth over the whole loading stroke (0–1.5 µm), the squared residual integrated over depth "
+         "(`loading_slope`, oracle ≥ 0.6.1); the paper gives no window, the table below "
          "shows what other windows give. Acceptance: within 10% of the paper's stiffness.", "",
          "| fMLP (M) | G (Pa) | μ (Pa·s) | stiffness (nN/µm) | paper | error | hysteresis (nN·µm) | peak F (nN) | steps | wall (s) |",
          "|---|---|---|---|---|---|---|---|---|---|"]
