@@ -126,6 +126,10 @@ class IndentEmulator(BaseEstimator):
         """X (n, 2) groups, F (n, m) scaled force on the grid s (depth*/R on that grid),
         stiffness (n,) the FE scaled stiffness k*."""
         X = _check_inputs(X)
+        if not self.amplitude_terms or any(int(t) not in AMPLITUDE_TERMS for t in self.amplitude_terms):
+            raise SurrogateError(f"amplitude_terms must be drawn from {AMPLITUDE_TERMS}, got {self.amplitude_terms!r}")
+        if int(self.cv_folds) != self.cv_folds or self.cv_folds == 1 or self.cv_folds < 0:
+            raise SurrogateError(f"cv_folds must be 0 (no cross-validation) or at least 2, got {self.cv_folds!r}")
         F = np.asarray(F, dtype=float)
         Kst = np.asarray(stiffness, dtype=float)
         ok = np.all(np.isfinite(F), axis=1) & np.isfinite(Kst) & (Kst > 0)

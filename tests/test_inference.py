@@ -144,6 +144,11 @@ def test_amplitude_terms_by_bic():
     assert em.gp_terms_[1] > 0 and np.all(em.gp_terms_[2:] == 0)
     const = IndentEmulator(box=BOX, n_restarts=0, cv_folds=0, amplitude_terms=(0,)).fit(X, F, S, DEPTH, k)
     assert np.all(const.gp_terms_ == 0) and np.all(const.gp_coef_ == 0)
+    from surrogate.transit_errors import SurrogateError
+
+    for bad in (dict(amplitude_terms=(3,)), dict(amplitude_terms=()), dict(cv_folds=1)):
+        with pytest.raises(SurrogateError):
+            IndentEmulator(box=BOX, n_restarts=0, **bad).fit(X, F, S, DEPTH, k)
 
 
 def test_data_files_are_checked(tmp_path):
