@@ -167,16 +167,12 @@ class IndentEmulator(BaseEstimator):
         self.gp_terms_ = np.array([f["terms"] for f in fits], dtype=int)
         self.Z_train_ = Z
         self.n_train_ = int(len(Z))
-        s_turn = self.s_[np.argmax(self.depth_)]
-        load = self.s_ <= s_turn + 1e-12
-        d = self.depth_[load]
-        q = np.zeros_like(d)  # trapezoidal weights: the oracle's slope (oracle.experiments.indent.loading_slope)
-        q[:-1] += 0.5 * np.diff(d)
-        q[1:] += 0.5 * np.diff(d)
-        dm = np.sum(q * d) / np.sum(q)
+        from oracle.experiments.indent import loading_slope_weights  # (the FE solver's imports: at fit only)
+
+        load = ~self._unloading()
         w = np.zeros_like(self.s_)
-        w[load] = q * (d - dm) / np.sum(q * (d - dm) ** 2)
-        self.slope_weights_ = w  # k* = w · F* (least-squares slope on the loading stroke)
+        w[load] = loading_slope_weights(self.depth_[load])
+        self.slope_weights_ = w  # k* = w · F* (the oracle's slope on the loading stroke)
         self.var_edges_ = np.array(VAR_EDGES)
         self.var_factor_ = np.ones((2, len(VAR_EDGES) + 1))
         self.stiffness_var_factor_ = np.float64(1.0)
@@ -214,9 +210,10 @@ class IndentEmulator(BaseEstimator):
         var0 = max(float(np.var(y)), 1e-12)
         best = None
         for terms in amplitude_terms:
-            kern = (gp.Constant(var0, (1e-8 * var0, 1e6 * var0)) * gp.Matern(np.full(2, 0.3), (1e-2, 1e3), nu=self.nu)
-                    * gp.LogLinearAmplitude(np.zeros(terms), _amplitude_basis(terms), (-15.0, 15.0))
-                    + gp.White(1e-6 * var0, (1e-12 * var0, 1e-1 * var0)))
+            kern = gp.Constant(var0, (1e-8 * var0, 1e6 * var0)) * gp.Matern(np.full(2, 0.3), (1e-2, 1e3), nu=self.nu)
+            if terms:
+                kern = kern * gp.LogLinearAmplitude(np.zeros(terms), _amplitude_basis(terms), (-15.0, 15.0))
+            kern = kern + gp.White(1e-6 * var0, (1e-12 * var0, 1e-1 * var0))
             res, _ = gp.maximise_marginal_likelihood(kern, Z, y - off,
                                                      gp.sklearn_starts(kern, self.n_restarts, self.random_state))
             bic = 2 * res.fun + (len(res.x)) * np.log(len(y))
@@ -240,7 +237,7 @@ class IndentEmulator(BaseEstimator):
         kept), floored at 1. The first-order variance misses the error of a principal-
         component basis that cannot follow the moving lift-off of the unloading stroke."""
         fold = self._folds(len(Z))
-        z2, level, unload = [], [], []
+        z2, level = [], []
         for f in range(self.cv_folds):
             tr, ho = fold != f, fold == f
             shape = F[tr] / np.exp(logP[tr])[:, None]
@@ -257,8 +254,8 @@ class IndentEmulator(BaseEstimator):
             Fm, Fv, sh = _curve(m[:, 0], v[:, 0], m[:, 1:], v[:, 1:], mc, comp, trunc)
             z2.append(np.divide((F[ho] - Fm) ** 2, Fv, out=np.zeros_like(Fv), where=Fv > 0))
             level.append(sh)
-            unload.append(np.broadcast_to(self.s_ > self.s_[np.argmax(self.depth_)] + 1e-12, sh.shape))
-        z2, level, unload = np.concatenate(z2), np.concatenate(level), np.concatenate(unload)
+        z2, level = np.concatenate(z2), np.concatenate(level)
+        unload = np.broadcast_to(self._unloading(), level.shape)
         b = np.searchsorted(self.var_edges_, level)
         out = np.ones((2, len(self.var_edges_) + 1))
         for ph in (0, 1):
@@ -284,6 +281,10 @@ class IndentEmulator(BaseEstimator):
     def _check_fitted(self):
         if not hasattr(self, "components_"):
             raise SurrogateError("this indentation emulator is not fitted yet")
+
+    def _unloading(self) -> np.ndarray:
+        """The grid points of the unloading stroke (after the turn), (m,) bool."""
+        return self.s_ > self.s_[np.argmax(self.depth_)] + 1e-12
 
     def _scores(self, Z, return_var, which=None, latent=False):
         """Means (and variances) of (log P, log k*, score_1, ..., score_k) at unit-box points
@@ -334,13 +335,11 @@ class IndentEmulator(BaseEstimator):
         unless ``latent``, and the truncation of the components; first order)."""
         Z, one = self._prepare(X)
         m, v = self._scores(Z, return_var, which=[0] + list(range(2, len(self.gp_amp_))), latent=latent)
+        F, var, shape = _curve(m[:, 0], None if v is None else v[:, 0], m[:, 2:], None if v is None else v[:, 2:],
+                               self.mean_curve_, self.components_, self.trunc_var_)
         if not return_var:
-            F = np.exp(m[:, :1]) * (self.mean_curve_ + m[:, 2:] @ self.components_)
             return F[0] if one else F
-        F, var, shape = _curve(m[:, 0], v[:, 0], m[:, 2:], v[:, 2:], self.mean_curve_, self.components_,
-                               self.trunc_var_)
-        unload = self.s_ > self.s_[np.argmax(self.depth_)] + 1e-12
-        var = var * self.var_factor_[unload.astype(int)[None, :], np.searchsorted(self.var_edges_, shape)]
+        var = var * self.var_factor_[self._unloading().astype(int)[None, :], np.searchsorted(self.var_edges_, shape)]
         return (F[0], var[0]) if one else (F, var)
 
     def predict_stiffness(self, X, return_std: bool = False, latent: bool = False):
@@ -416,16 +415,21 @@ def _amplitude_basis(terms: int):
 def _latent_kernel(amplitude, length_scale, nu, coef=None) -> gp.Kernel:
     """A s(z) s(z') Matérn_ν(z, z') with length scales (2,) on unit-box points, log s = coef · φ(z)
     (:func:`_amplitude_basis`, 5 coefficients; None or zeros: s = 1): one GP's latent covariance."""
-    coef = np.zeros(max(AMPLITUDE_TERMS)) if coef is None else np.asarray(coef, float)
-    return (gp.Constant(float(amplitude)) * gp.Matern(length_scale, nu=nu)
-            * gp.LogLinearAmplitude(coef, _amplitude_basis(len(coef))))
+    k = gp.Constant(float(amplitude)) * gp.Matern(length_scale, nu=nu)
+    if coef is None or not np.any(coef):
+        return k  # s = 1: no factor (most GPs; the likelihood evaluates them at every step)
+    coef = np.asarray(coef, float)
+    return k * gp.LogLinearAmplitude(coef, _amplitude_basis(len(coef)))
 
 
 def _curve(logP, var_logP, scores, var_scores, mean_curve, components, trunc_var):
     """Mean curve P·shape (n, m), its first-order variance P² (Σ_k var_k φ_k² + truncation +
-    shape² var(log P)) and the shape (n, m), from the GP means and variances."""
+    shape² var(log P)) (None when the variances are None) and the shape (n, m), from the GP
+    means and variances."""
     P = np.exp(logP)[:, None]
     shape = mean_curve + scores @ components
+    if var_logP is None:
+        return P * shape, None, shape
     var = P**2 * (var_scores @ (components**2) + trunc_var + shape**2 * var_logP[:, None])
     return P * shape, var, shape
 

@@ -61,7 +61,7 @@ def main():
     parts = {"first 96 (LHS seeds 41, 42)": first, "last 64 (LHS seed 43)": ~first}
     by_part = {k: dict(n=int(m.sum()), inside=int(np.sum(z[m] <= 1.96)), z2_mean=float(np.mean(z_signed[m] ** 2)))
                for k, m in parts.items() if m.any()}
-    unload = s > s[np.argmax(d)] + 1e-12
+    unload = em._unloading()
     regions = {"loading": np.broadcast_to(~unload, zc.shape),
                "unloading, FE force > 0": np.broadcast_to(unload, zc.shape) & (Ft[ok] > 0),
                "unloading, FE force 0 (after lift-off)": np.broadcast_to(unload, zc.shape) & (Ft[ok] <= 0)}

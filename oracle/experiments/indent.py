@@ -183,18 +183,26 @@ def _law_resolution(res: Resolution, material) -> Resolution:
     return res if scheme == res.time_scheme else replace(res, time_scheme=scheme)
 
 
-def loading_slope(depth, force) -> float:
-    """Slope (N/m) of the straight line closest to F(Δ) over the sampled depth range in the
-    integral sense, ∫ (F − a − kΔ)² dΔ minimal (trapezoidal weights on the samples): a
-    property of the curve, not of where the solver's steps fall. A fit with one weight per
-    sample would lean towards the depths where steps are short (the first steps of a
-    stroke, after each remesh), and the stiffness would then move with the step bound.
-    depth (m) increasing, force (N), at least 3 samples."""
+def loading_slope_weights(depth) -> np.ndarray:
+    """Weights w (same shape as ``depth``) with w · F the slope of the straight line closest
+    to F(Δ) over the sampled depth range in the integral sense, ∫ (F − a − kΔ)² dΔ minimal
+    (trapezoidal weights q on the samples: w = q (Δ − Δ̄_q) / Σ q (Δ − Δ̄_q)²). A property of
+    the curve, not of where the solver's steps fall: a fit with one weight per sample would
+    lean towards the depths where steps are short (the first steps of a stroke, after each
+    remesh), and the stiffness would then move with the step bound. ``depth`` increasing, at
+    least 3 samples; the indentation emulator takes its stiffness functional from here."""
     d = np.asarray(depth, dtype=float)
     q = np.zeros_like(d)
     q[:-1] += 0.5 * np.diff(d)
     q[1:] += 0.5 * np.diff(d)
-    return float(np.polyfit(d, np.asarray(force, dtype=float), 1, w=np.sqrt(q))[0])
+    dc = d - np.sum(q * d) / np.sum(q)
+    return q * dc / np.sum(q * dc**2)
+
+
+def loading_slope(depth, force) -> float:
+    """Slope (N/m) of F (N) against depth (m) in the integral least-squares sense
+    (:func:`loading_slope_weights`)."""
+    return float(loading_slope_weights(depth) @ np.asarray(force, dtype=float))
 
 
 def run_indent(protocol: IndentProtocol, resolution: str | Resolution = "default", steps_per_stroke: int = 300,
